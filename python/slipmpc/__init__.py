@@ -1,0 +1,43 @@
+"""slipmpc: proactive slip control for robot manipulation by trajectory modulation.
+
+The compiled core (:mod:`slipmpc._core`, Rust) provides the trajectory mathematics:
+
+* :func:`twist_to_spherical` / :func:`spherical_to_twist`: 6-D twists
+  ``(V_x, V_y, V_z, W_x, W_y, W_z)`` ↔ ``(ρ_v, θ_v, φ_v, ρ_w, θ_w, φ_w)`` (paper eq. 8, 11);
+* :class:`GaussianBasis`: the column-normalised Gaussian basis Φ [n_basis, horizon];
+* :func:`modulate`: reference twists + basis weights → executed twists;
+* :func:`project_acceleration`: projection onto per-step acceleration bounds (paper eq. 10).
+
+Input faults raise subclasses of :class:`InputError`, which is both a :class:`SlipMpcError`
+and a :class:`ValueError`.
+"""
+
+from slipmpc._core import (
+    DTypeError,
+    GaussianBasis,
+    InputError,
+    NonFiniteError,
+    ParameterError,
+    ShapeError,
+    SlipMpcError,
+    __version__,
+    modulate,
+    project_acceleration,
+    spherical_to_twist,
+    twist_to_spherical,
+)
+
+__all__ = [
+    "DTypeError",
+    "GaussianBasis",
+    "InputError",
+    "NonFiniteError",
+    "ParameterError",
+    "ShapeError",
+    "SlipMpcError",
+    "__version__",
+    "modulate",
+    "project_acceleration",
+    "spherical_to_twist",
+    "twist_to_spherical",
+]

@@ -1,0 +1,75 @@
+"""Type stubs for the compiled core ``slipmpc._core`` (Rust, pyo3)."""
+
+from typing import Any, TypeAlias
+
+import numpy as np
+import numpy.typing as npt
+
+FloatArray: TypeAlias = npt.NDArray[np.float32] | npt.NDArray[np.float64]
+# ndarrays of float32/float64 keep their precision; scalars and nested sequences are read as
+# float64 and follow a float32 ndarray's precision when mixed with one.
+ArrayLike: TypeAlias = FloatArray | float | Any
+
+__version__: str
+
+class SlipMpcError(Exception):
+    """Base class of every error slipmpc raises."""
+
+class InputError(SlipMpcError, ValueError):
+    """An argument was wrong: its shape, dtype, values or a parameter's range."""
+
+class ShapeError(InputError):
+    """An array had the wrong shape."""
+
+class DTypeError(InputError):
+    """An array had an element type other than float32/float64."""
+
+class NonFiniteError(InputError):
+    """An input held NaN or infinity."""
+
+class ParameterError(InputError):
+    """A parameter was outside its allowed range."""
+
+class GaussianBasis:
+    """Column-normalised Gaussian basis Φ [n_basis, horizon] on normalised time [0, 1].
+
+    Φ_k(t) = exp(−(t − c_k)² / (2·width)), centres c_k evenly spaced on [0, 1]; each column
+    (time step) sums to 1.
+    """
+
+    def __init__(self, n_basis: int = 3, horizon: int = 10, width: float = 0.015) -> None: ...
+    @property
+    def n_basis(self) -> int: ...
+    @property
+    def horizon(self) -> int:
+        """Horizon c in control steps."""
+    @property
+    def width(self) -> float:
+        """Variance h of each Gaussian on normalised time."""
+    @property
+    def matrix(self) -> npt.NDArray[np.float64]:
+        """Φ as a new array [n_basis, horizon]."""
+    def __getnewargs__(self) -> tuple[int, int, float]: ...
+    def __eq__(self, other: object) -> bool: ...
+    def __hash__(self) -> int: ...
+
+def twist_to_spherical(x: ArrayLike) -> FloatArray:
+    """Twists [..., 6] (m/s, rad/s) → spherical [..., 6] (ρ_v, θ_v, φ_v, ρ_w, θ_w, φ_w).
+
+    θ = atan2(y, x) ∈ (−π, π], φ = arccos(z/ρ) ∈ [0, π]; a zero vector maps to (0, 0, 0).
+    """
+
+def spherical_to_twist(s: ArrayLike) -> FloatArray:
+    """Spherical [..., 6] (ρ_v, θ_v, φ_v, ρ_w, θ_w, φ_w) → twists [..., 6]."""
+
+def modulate(reference: ArrayLike, weights: ArrayLike, basis: GaussianBasis) -> FloatArray:
+    """Executed twists: reference [horizon, 6] + weights [n_basis, 6] → [horizon, 6], or
+    weights [N, n_basis, 6] → [N, horizon, 6]. Residuals ζ = wᵀΦ are added in spherical
+    coordinates; zero weights return the reference exactly."""
+
+def project_acceleration(
+    trajectory: ArrayLike, observed: ArrayLike, lb: ArrayLike, ub: ArrayLike
+) -> FloatArray:
+    """Clamp each step's twist change into [lb, ub] (scalars or [6], lb < 0 < ub), the first
+    step measured from the observed twist [6]. trajectory [horizon, 6] or [N, horizon, 6];
+    returns the same shape. Idempotent."""

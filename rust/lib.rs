@@ -1,0 +1,32 @@
+//! # slipmpc core
+//!
+//! The numerical core of proactive slip control by trajectory modulation:
+//!
+//! * [`spherical`]: 6-D twists (V_x, V_y, V_z, W_x, W_y, W_z) ↔ spherical coordinates
+//!   (ρ_v, θ_v, φ_v, ρ_w, θ_w, φ_w) (paper eq. 8 and 11);
+//! * [`basis`]: the Gaussian basis Φ ∈ R^{n×c} over the prediction horizon;
+//! * [`modulation`]: reference twist trajectory + basis weights → executed trajectory;
+//! * [`projection`]: projection onto the per-step acceleration bounds (paper eq. 10).
+//!
+//! Nothing here depends on Python; the pyo3 bindings live in `python.rs` behind the
+//! `python` feature, which maturin enables.
+
+pub mod basis;
+pub mod error;
+pub mod modulation;
+pub mod projection;
+pub mod real;
+pub mod spherical;
+
+#[cfg(feature = "python")]
+mod python;
+
+pub use basis::GaussianBasis;
+pub use error::{Result, SlipMpcError};
+pub use modulation::{Modulator, modulate};
+pub use projection::{AccelerationBounds, project_acceleration};
+pub use real::Real;
+pub use spherical::{spherical_to_twist, twist_to_spherical, twists_to_spherical, spherical_to_twists};
+
+/// Number of components of a twist: linear velocity (3) then angular velocity (3).
+pub const TWIST_DIM: usize = 6;
