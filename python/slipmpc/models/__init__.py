@@ -1,0 +1,98 @@
+"""Learned models: ACTP tactile forward model and LSTM slip classifier (PyTorch → ONNX).
+
+Importing this package does not import torch (torch is in the optional ``train`` extra);
+the torch-based pieces are loaded on first use:
+
+* :func:`train_main` (``slipmpc train``), :func:`export_main` (``slipmpc export``),
+  :func:`evaluate_main` (``slipmpc evaluate-models``): argparse entry points taking ``argv``;
+* :func:`export_random`: randomly initialised models of the real architecture, exported with
+  the exact ONNX contract (for the Rust controller's tests and benches);
+* :class:`ACTP`, :class:`SlipClassifier` and their configs (torch modules);
+* torch-free: :mod:`.windows` (trials, windows, split), :mod:`.runtime` (onnxruntime loading
+  with contract checks, :class:`ModelFileError`), :mod:`.evaluate`.
+
+The ONNX I/O contract is documented in :mod:`slipmpc.models.runtime`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from importlib import import_module
+from pathlib import Path
+from typing import Any
+
+from .runtime import CONTRACT, ModelFileError, load_session
+from .windows import TEST_OBJECTS, Split, Trial, Windows, make_windows, split_trials
+
+_LAZY = {
+    "ACTP": ".actp",
+    "ACTPConfig": ".actp",
+    "SlipClassifier": ".classifier",
+    "ClassifierConfig": ".classifier",
+    "load_model": ".checkpoint",
+    "save_model": ".checkpoint",
+    "export_models": ".export",
+    "train_models": ".train",
+    "TrainConfig": ".train",
+    "evaluate_models": ".evaluate",
+    "load_trials": ".data",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        return getattr(import_module(_LAZY[name], __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def train_main(argv: Sequence[str] | None = None) -> int:
+    """``slipmpc train`` (see ``slipmpc train --help``)."""
+    from .train import train_main as f
+
+    return f(argv)
+
+
+def export_main(argv: Sequence[str] | None = None) -> int:
+    """``slipmpc export`` (see ``slipmpc export --help``)."""
+    from .export import export_main as f
+
+    return f(argv)
+
+
+def evaluate_main(argv: Sequence[str] | None = None) -> int:
+    """``slipmpc evaluate-models`` (see ``slipmpc evaluate-models --help``)."""
+    from .evaluate import evaluate_main as f
+
+    return f(argv)
+
+
+def export_random(
+    out_dir: str | Path, hidden: int = 200, seed: int = 0, suffix: str = ""
+) -> dict[str, Any]:
+    """Export randomly initialised ACTP + classifier (hidden size ``hidden``) to ``out_dir``.
+
+    Writes ``actp{suffix}.onnx``, ``slip_classifier{suffix}.onnx`` and the extra graphs
+    (``actp_slip``, ``actp_encode``, ``actp_rollout``, ``actp_rollout_slip``); returns the
+    parity report. Needs torch.
+    """
+    from .export import export_random as f
+
+    return f(out_dir, hidden=hidden, seed=seed, suffix=suffix)
+
+
+__all__ = [
+    "CONTRACT",
+    "TEST_OBJECTS",
+    "ModelFileError",
+    "Split",
+    "Trial",
+    "Windows",
+    "evaluate_main",
+    "export_main",
+    "export_random",
+    "load_session",
+    "make_windows",
+    "split_trials",
+    "train_main",
+    *_LAZY,
+]

@@ -1,0 +1,352 @@
+"""ONNX export of ACTP and the slip classifier, with parity checks against torch.
+
+Graphs written by :func:`export_models` into ``out_dir`` (``{suffix}`` e.g. ``""`` or
+``"_small"``; names and shapes in :mod:`slipmpc.models.runtime`):
+
+* ``actp{suffix}.onnx`` and ``slip_classifier{suffix}.onnx``: the DESIGN.md §4 contract;
+* ``actp_slip{suffix}.onnx``: forward model + classifier fused;
+* ``actp_encode{suffix}.onnx`` / ``actp_rollout{suffix}.onnx`` /
+  ``actp_rollout_slip{suffix}.onnx``: the forward model split where the candidate actions
+  enter, so a controller encodes the context once and rolls out many candidates (state batch
+  1 is broadcast over N action sequences).
+
+All graphs take raw sensor units (normalisation is inside) and are checked with
+``onnx.checker`` and against torch (max abs error on random and, if given, real windows).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import warnings
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from slipmpc import InputError
+
+from .actp import ACTP, ACTPConfig, ACTPEncode, ACTPRollout
+from .checkpoint import load_model
+from .classifier import ClassifierConfig, FusedACTPClassifier, SlipClassifier
+from .runtime import CONTRACT, STATE_NAMES, load_session
+from .windows import Windows
+
+OPSET = 17
+PARITY_TOL = 1e-4
+"""Maximum absolute difference allowed between torch and onnxruntime outputs."""
+
+
+class _RolloutSlip(nn.Module):
+    def __init__(self, actp: ACTP, classifier: SlipClassifier) -> None:
+        super().__init__()
+        self.rollout = ACTPRollout(actp)
+        self.classifier = classifier
+
+    def forward(self, *args: Tensor) -> tuple[Tensor, Tensor]:
+        pred = self.rollout(*args)
+        return pred, self.classifier(pred)
+
+
+def _export(
+    module: nn.Module,
+    args: tuple[Tensor, ...],
+    path: Path,
+    kind: str,
+    dynamic: dict[str, dict[int, str]],
+    meta: dict[str, str],
+) -> None:
+    import onnx
+
+    inputs, outputs = CONTRACT[kind]
+    module.eval()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        torch.onnx.export(
+            module,
+            args,
+            str(path),
+            input_names=list(inputs),
+            output_names=list(outputs),
+            dynamic_axes=dynamic,
+            opset_version=OPSET,
+            do_constant_folding=True,
+            dynamo=False,
+        )
+    model = onnx.load(str(path))
+    for k, v in {**meta, "slipmpc_kind": kind}.items():
+        entry = model.metadata_props.add()
+        entry.key, entry.value = k, str(v)
+    model.producer_name = "slipmpc"
+    onnx.checker.check_model(model, full_check=True)
+    onnx.save(model, str(path))
+
+
+def _example_inputs(actp: ACTP, batch: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """Random raw-unit inputs spread over ±1.5 x the training range of each channel."""
+    cfg = actp.config
+    c, s = actp.tactile_center.numpy(), actp.tactile_scale.numpy()
+    m, d = actp.twist_mean.numpy(), actp.twist_std.numpy()
+    return {
+        "tactile_context": (
+            c + s * rng.uniform(-1.5, 1.5, (batch, cfg.context, cfg.tactile_dim))
+        ).astype(np.float32),
+        "robot_context": (m + d * rng.normal(size=(batch, cfg.context, cfg.twist_dim))).astype(
+            np.float32
+        ),
+        "actions": (m + d * rng.normal(size=(batch, cfg.horizon, cfg.twist_dim))).astype(
+            np.float32
+        ),
+    }
+
+
+def model_metadata(actp: ACTP, classifier: SlipClassifier, extra: dict | None = None) -> dict:
+    """metadata_props written into every graph."""
+    return {
+        "actp_hidden": str(actp.config.hidden),
+        "classifier_hidden": str(classifier.config.hidden),
+        "context": str(actp.config.context),
+        "horizon": str(actp.config.horizon),
+        "tactile_layout": "taxel-major (shear_x, shear_y, normal_z) x 16, sensor units",
+        "twist_units": "m/s, rad/s (V_x, V_y, V_z, W_x, W_y, W_z)",
+        "classifier_feature_index": json.dumps(classifier.feature_index.tolist()),
+        **{k: str(v) for k, v in (extra or {}).items()},
+    }
+
+
+def export_models(
+    actp: ACTP,
+    classifier: SlipClassifier,
+    out_dir: str | Path,
+    suffix: str = "",
+    meta: dict | None = None,
+    windows: Windows | None = None,
+    extras: bool = True,
+) -> dict[str, Any]:
+    """Export the contract graphs (and extras) and check parity; returns a report dict.
+
+    Args:
+        actp: trained (or random) forward model.
+        classifier: trained (or random) classifier; its ``tactile_dim`` must match.
+        out_dir: directory for the ``.onnx`` files (created).
+        suffix: appended to each file stem (``"_small"`` → ``actp_small.onnx`` ...).
+        meta: extra ``metadata_props`` (e.g. training data hash).
+        windows: real windows for the parity check (random inputs are always checked).
+        extras: also write the fused and encode/rollout graphs.
+
+    Returns:
+        ``{"files": {kind: path}, "parity": {kind: max_abs_err}, "max_abs_err": float}``.
+
+    Raises:
+        AssertionError: if any output differs from torch by more than :data:`PARITY_TOL`.
+    """
+    if actp.config.tactile_dim != classifier.config.tactile_dim:
+        raise InputError(
+            f"ACTP frames have {actp.config.tactile_dim} values but the classifier expects "
+            f"{classifier.config.tactile_dim}"
+        )
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    actp, classifier = actp.eval().cpu(), classifier.eval().cpu()
+    md = model_metadata(actp, classifier, meta)
+    rng = np.random.default_rng(0)
+    ex = {k: torch.from_numpy(v) for k, v in _example_inputs(actp, 2, rng).items()}
+    args3 = (ex["tactile_context"], ex["robot_context"], ex["actions"])
+    b = {0: "B"}
+    files: dict[str, Path] = {}
+
+    def path(kind: str) -> Path:
+        files[kind] = out / f"{kind}{suffix}.onnx"
+        return files[kind]
+
+    dyn3 = {"tactile_context": b, "robot_context": b, "actions": b, "tactile_pred": b}
+    _export(actp, args3, path("actp"), "actp", dyn3, md)
+    _export(
+        classifier,
+        (ex["tactile_context"],),
+        path("slip_classifier"),
+        "slip_classifier",
+        {"tactile": {0: "B", 1: "T"}, "slip_prob": {0: "B", 1: "T"}},
+        md,
+    )
+    if extras:
+        fused = FusedACTPClassifier(actp, classifier)
+        _export(fused, args3, path("actp_slip"), "actp_slip", {**dyn3, "slip_prob": b}, md)
+        _export(
+            ACTPEncode(actp),
+            args3[:2],
+            path("actp_encode"),
+            "actp_encode",
+            {"tactile_context": b, "robot_context": b, **{n: b for n in STATE_NAMES}},
+            md,
+        )
+        with torch.no_grad():
+            state = tuple(actp.encode(*args3[:2]))
+        n = {0: "N"}
+        dyn_roll = {**{s: b for s in STATE_NAMES}, "actions": n, "tactile_pred": n}
+        _export(
+            ACTPRollout(actp),
+            (*state, ex["actions"]),
+            path("actp_rollout"),
+            "actp_rollout",
+            dyn_roll,
+            md,
+        )
+        _export(
+            _RolloutSlip(actp, classifier),
+            (*state, ex["actions"]),
+            path("actp_rollout_slip"),
+            "actp_rollout_slip",
+            {**dyn_roll, "slip_prob": n},
+            md,
+        )
+    parity = check_parity(actp, classifier, files, windows)
+    worst = max(parity.values())
+    report = {
+        "files": {k: str(v) for k, v in files.items()},
+        "parity": parity,
+        "max_abs_err": worst,
+        "opset": OPSET,
+    }
+    if worst > PARITY_TOL:
+        raise AssertionError(f"ONNX/torch parity {worst:.3g} exceeds {PARITY_TOL}: {parity}")
+    return report
+
+
+def _feeds_from_windows(w: Windows, limit: int = 256) -> dict[str, np.ndarray]:
+    return {
+        "tactile_context": w.tactile_context[:limit],
+        "robot_context": w.robot_context[:limit],
+        "actions": w.actions[:limit],
+    }
+
+
+def check_parity(
+    actp: ACTP,
+    classifier: SlipClassifier,
+    files: dict[str, Path],
+    windows: Windows | None = None,
+) -> dict[str, float]:
+    """Max abs difference torch vs onnxruntime per graph over random (batch 1, 3, 64; T 1, 10,
+    37 for the classifier) and real inputs."""
+    rng = np.random.default_rng(1)
+    feed_sets = [_example_inputs(actp, bs, rng) for bs in (1, 3, 64)]
+    if windows is not None and len(windows):
+        feed_sets.append(_feeds_from_windows(windows))
+    errs: dict[str, float] = {}
+
+    def upd(kind: str, got: Sequence[np.ndarray], want: Sequence[Tensor]) -> None:
+        e = max(float(np.max(np.abs(g - w.numpy()))) for g, w in zip(got, want, strict=True))
+        errs[kind] = max(errs.get(kind, 0.0), e)
+
+    sess = {k: load_session(p, k) for k, p in files.items()}
+    with torch.no_grad():
+        for f in feed_sets:
+            t = {k: torch.from_numpy(v) for k, v in f.items()}
+            pred = actp(t["tactile_context"], t["robot_context"], t["actions"])
+            prob = classifier(pred)
+            upd("actp", sess["actp"].run(None, f), [pred])
+            for tlen in (1, 10, 37):
+                x = np.concatenate([f["tactile_context"]] * 4, axis=1)[:, :tlen]
+                got = sess["slip_classifier"].run(None, {"tactile": x})
+                upd("slip_classifier", got, [classifier(torch.from_numpy(x))])
+            if "actp_slip" in sess:
+                upd("actp_slip", sess["actp_slip"].run(None, f), [pred, prob])
+            if "actp_encode" in sess:
+                enc = sess["actp_encode"].run(
+                    None, {k: f[k] for k in ("tactile_context", "robot_context")}
+                )
+                state = actp.encode(t["tactile_context"], t["robot_context"])
+                upd("actp_encode", enc, list(state))
+                feeds = {**dict(zip(STATE_NAMES, enc, strict=True)), "actions": f["actions"]}
+                upd("actp_rollout", sess["actp_rollout"].run(None, feeds), [pred])
+                upd("actp_rollout_slip", sess["actp_rollout_slip"].run(None, feeds), [pred, prob])
+                # One encoded context broadcast over many candidate action sequences.
+                one = {k: v[:1] for k, v in feeds.items() if k != "actions"}
+                cand = f["actions"]
+                ref = actp(
+                    t["tactile_context"][:1].expand(len(cand), -1, -1),
+                    t["robot_context"][:1].expand(len(cand), -1, -1),
+                    torch.from_numpy(cand),
+                )
+                got = sess["actp_rollout"].run(None, {**one, "actions": cand})
+                upd("actp_rollout", got, [ref])
+    return errs
+
+
+def random_models(
+    hidden: int = 200, seed: int = 0, classifier_hidden: int | None = None
+) -> tuple[ACTP, SlipClassifier]:
+    """Randomly initialised ACTP and classifier of the real architecture (identity scaling)."""
+    torch.manual_seed(seed)
+    actp = ACTP(ACTPConfig(hidden=hidden, fc1_out=hidden))
+    clf = SlipClassifier(ClassifierConfig(hidden=classifier_hidden or hidden))
+    return actp.eval(), clf.eval()
+
+
+def export_random(
+    out_dir: str | Path, hidden: int = 200, seed: int = 0, suffix: str = ""
+) -> dict[str, Any]:
+    """Export randomly initialised models of the real architecture (for Rust tests/benches).
+
+    The weights are PyTorch's default initialisation seeded with ``seed``; normalisation is
+    the identity. Outputs are meaningless but the graphs have the exact contract, sizes and
+    cost of trained ones. Returns the :func:`export_models` report.
+    """
+    actp, clf = random_models(hidden, seed)
+    return export_models(
+        actp, clf, out_dir, suffix=suffix, meta={"trained": "false", "seed": str(seed)}
+    )
+
+
+def export_main(argv: Sequence[str] | None = None) -> int:
+    """``slipmpc export``: checkpoints of a training run → ONNX graphs (+ parity report)."""
+    p = argparse.ArgumentParser(
+        prog="slipmpc export",
+        description="Export trained ACTP + slip classifier checkpoints to ONNX (opset 17).",
+    )
+    p.add_argument("--run", type=Path, help="training run directory (actp.pt, classifier.pt)")
+    p.add_argument("--actp", type=Path, help="ACTP checkpoint (default RUN/actp.pt)")
+    p.add_argument("--classifier", type=Path, help="classifier checkpoint (RUN/classifier.pt)")
+    p.add_argument("--out", type=Path, default=Path("onnx"), help="output directory [onnx]")
+    p.add_argument("--suffix", default="", help="file stem suffix, e.g. _small")
+    p.add_argument("--data", type=Path, help="HDF5 data set for the parity check on real windows")
+    p.add_argument("--no-extras", action="store_true", help="only the two contract graphs")
+    p.add_argument(
+        "--random", action="store_true", help="export randomly initialised models instead"
+    )
+    p.add_argument("--hidden", type=int, default=200, help="hidden size for --random [200]")
+    p.add_argument("--seed", type=int, default=0, help="seed for --random [0]")
+    a = p.parse_args(argv)
+    if a.random:
+        report = export_random(a.out, hidden=a.hidden, seed=a.seed, suffix=a.suffix)
+    else:
+        if a.run is None and (a.actp is None or a.classifier is None):
+            p.error("give --run or both --actp and --classifier")
+        actp_path = a.actp or a.run / "actp.pt"
+        clf_path = a.classifier or a.run / "classifier.pt"
+        actp, meta = load_model(actp_path, "actp")
+        clf, _ = load_model(clf_path, "slip_classifier")
+        windows = None
+        if a.data is not None:
+            from .data import load_trials
+            from .windows import make_windows
+
+            windows = make_windows(load_trials(a.data)[:8])
+        meta = {k: v for k, v in meta.items() if isinstance(v, str | int | float)}
+        assert isinstance(actp, ACTP)
+        assert isinstance(clf, SlipClassifier)
+        report = export_models(
+            actp,
+            clf,
+            a.out,
+            suffix=a.suffix,
+            meta={"trained": "true", **meta},
+            windows=windows,
+            extras=not a.no_extras,
+        )
+    print(json.dumps(report, indent=2))
+    return 0
