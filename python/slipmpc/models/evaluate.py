@@ -1,0 +1,267 @@
+"""Evaluation of the exported models (onnxruntime, no torch) per object.
+
+For every object (test objects: all their trials; training objects: the held-out validation
+trials of the run's ``split.json`` when given, else all their trials) over sliding windows:
+
+* ACTP mean absolute error per predicted step (sensor units), beside the error of the
+  trivial "last context frame persists" prediction for scale;
+* classifier precision / recall / F1 for "slip at step k of the horizon" and for "slip
+  anywhere in the horizon", on ground-truth future frames and on ACTP-predicted frames;
+* detection on current frames (what a reactive controller sees: the classifier over the last
+  10 observed frames, read at the newest one);
+* lead time of the proactive alarm ("slip predicted anywhere in the next 10 steps") over the
+  reactive one at each slip onset, in control steps (50 ms).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from slipmpc import InputError
+
+from .metrics import horizon_metrics, prf
+from .runtime import load_session, metadata, run_batched
+from .windows import CONTEXT, Trial, Windows, is_test_object, make_windows, slip_onsets
+
+DT = 0.05
+"""Control period (s)."""
+
+
+def _reactive_alarm(clf: Any, trial: Trial, threshold: float, context: int) -> np.ndarray:
+    """[T] bool: classifier over frames t-c+1..t says slip at t (False for t < c-1)."""
+    t_len = len(trial)
+    alarm = np.zeros(t_len, dtype=bool)
+    if t_len < context:
+        return alarm
+    idx = np.arange(t_len - context + 1)[:, None] + np.arange(context)[None, :]
+    prob = run_batched(clf, {"tactile": trial.tactile[idx]})[0]
+    alarm[context - 1 :] = prob[:, -1] >= threshold
+    return alarm
+
+
+def lead_times(
+    proactive: np.ndarray, reactive: np.ndarray, slip: np.ndarray, search: int = 10
+) -> list[dict[str, int | None]]:
+    """Per slip onset: first proactive and reactive alarm steps within ``onset ± search``.
+
+    Args:
+        proactive: [T] bool, alarm raised at step t for the coming horizon.
+        reactive: [T] bool, alarm from current frames at step t.
+        slip: [T] bool labels.
+        search: half-width of the search window around each onset (steps).
+    """
+    out: list[dict[str, int | None]] = []
+    for on in slip_onsets(slip):
+        lo, hi = max(0, on - search), min(len(slip), on + search + 1)
+        p = np.flatnonzero(proactive[lo:hi])
+        r = np.flatnonzero(reactive[lo:hi])
+        out.append(
+            {
+                "onset": int(on),
+                "proactive": int(lo + p[0]) if len(p) else None,
+                "reactive": int(lo + r[0]) if len(r) else None,
+            }
+        )
+    return out
+
+
+def _summarise_leads(events: list[dict[str, int | None]]) -> dict[str, Any]:
+    both = [e for e in events if e["proactive"] is not None and e["reactive"] is not None]
+    leads = np.array([e["reactive"] - e["proactive"] for e in both], dtype=float)  # type: ignore[operator]
+    n = len(events)
+    return {
+        "onsets": n,
+        "proactive_detected": sum(e["proactive"] is not None for e in events),
+        "reactive_detected": sum(e["reactive"] is not None for e in events),
+        "lead_steps_mean": float(leads.mean()) if len(leads) else None,
+        "lead_steps_median": float(np.median(leads)) if len(leads) else None,
+        "lead_s_mean": float(leads.mean() * DT) if len(leads) else None,
+        "proactive_before_onset": sum(
+            e["proactive"] is not None and e["proactive"] < e["onset"]  # type: ignore[operator]
+            for e in events
+        ),
+        "reactive_before_onset": sum(
+            e["reactive"] is not None and e["reactive"] < e["onset"]  # type: ignore[operator]
+            for e in events
+        ),
+    }
+
+
+def evaluate_group(
+    actp: Any, clf: Any, trials: Sequence[Trial], threshold: float = 0.5
+) -> dict[str, Any]:
+    """All metrics of the module docstring for one group of trials."""
+    w: Windows = make_windows(trials)
+    if len(w) == 0:
+        raise InputError("no windows: trials shorter than 20 steps")
+    pred = run_batched(
+        actp,
+        {
+            "tactile_context": w.tactile_context,
+            "robot_context": w.robot_context,
+            "actions": w.actions,
+        },
+    )[0]
+    err = np.abs(pred - w.tactile_target)
+    persist = np.abs(w.tactile_context[:, -1:] - w.tactile_target)
+    p_gt = run_batched(clf, {"tactile": w.tactile_target})[0]
+    p_pred = run_batched(clf, {"tactile": pred})[0]
+    p_cur = run_batched(clf, {"tactile": w.tactile_context})[0][:, -1]
+    events: list[dict[str, int | None]] = []
+    for i, tr in enumerate(trials):
+        sel = w.trial_index == i
+        proactive = np.zeros(len(tr), dtype=bool)
+        proactive[w.start[sel] + CONTEXT - 1] = (p_pred[sel] >= threshold).any(axis=1)
+        events += lead_times(proactive, _reactive_alarm(clf, tr, threshold, CONTEXT), tr.slip)
+    return {
+        "trials": len(trials),
+        "windows": len(w),
+        "slip_fraction_steps": float(w.slip_target.mean()),
+        "slip_fraction_windows_anywhere": float(w.slip_target.any(axis=1).mean()),
+        "actp_mae": float(err.mean()),
+        "actp_mae_per_step": err.mean(axis=(0, 2)).tolist(),
+        "persistence_mae": float(persist.mean()),
+        "persistence_mae_per_step": persist.mean(axis=(0, 2)).tolist(),
+        "classifier_gt": horizon_metrics(p_gt, w.slip_target, threshold),
+        "classifier_pred": horizon_metrics(p_pred, w.slip_target, threshold),
+        "classifier_current": prf(p_cur >= threshold, w.slip_context[:, -1]),
+        "lead_time": _summarise_leads(events),
+    }
+
+
+def evaluate_models(
+    actp_path: str | Path,
+    classifier_path: str | Path,
+    trials: Sequence[Trial],
+    split: dict[str, list[str]] | None = None,
+    threshold: float = 0.5,
+    threads: int = 1,
+) -> dict[str, Any]:
+    """Evaluate the ONNX models on ``trials`` per object and pooled per set.
+
+    Args:
+        actp_path / classifier_path: ``actp.onnx`` and ``slip_classifier.onnx`` files.
+        trials: trials of test and/or training objects.
+        split: the run's ``split.json`` (train/val/test trial ids); training-object trials
+            listed under ``train`` are left out (seen in training).
+        threshold: slip probability threshold.
+        threads: onnxruntime intra-op threads.
+    """
+    actp = load_session(actp_path, "actp", threads)
+    clf = load_session(classifier_path, "slip_classifier", threads)
+    seen = set(split["train"]) if split else set()
+    groups: dict[str, list[Trial]] = {}
+    for t in trials:
+        if t.trial_id not in seen:
+            groups.setdefault(t.object_name, []).append(t)
+    if not groups:
+        raise InputError("no trials left to evaluate (all were used for training)")
+    res: dict[str, Any] = {
+        "actp_file": str(actp_path),
+        "classifier_file": str(classifier_path),
+        "actp_metadata": metadata(actp),
+        "threshold": threshold,
+        "objects": {},
+        "pooled": {},
+    }
+    for name in sorted(groups, key=lambda n: (not is_test_object(n), n)):
+        r = evaluate_group(actp, clf, groups[name], threshold)
+        r["set"] = "test" if is_test_object(name) else ("train-val" if split else "train")
+        res["objects"][name] = r
+    for set_name in ("test", "train-val", "train"):
+        pool = [t for n, g in groups.items() for t in g if res["objects"][n]["set"] == set_name]
+        if pool:
+            res["pooled"][set_name] = {
+                **evaluate_group(actp, clf, pool, threshold),
+                "set": set_name,
+            }
+    return res
+
+
+def _num(v: float | None) -> str:
+    return "n/a" if v is None else f"{v:.2f}"
+
+
+def _f(m: dict[str, Any]) -> str:
+    return " / ".join(_num(m[k]) for k in ("precision", "recall", "f1"))
+
+
+def markdown_table(res: dict[str, Any]) -> str:
+    """Markdown summary of :func:`evaluate_models` output."""
+    lines = [
+        "| object | set | trials | windows | slip steps | ACTP MAE (step 1 / 10) | persist. MAE "
+        "| GT frames: anywhere P / R / F1 | ACTP frames: anywhere P / R / F1 "
+        "| ACTP frames: per-step P / R / F1 | current frames P / R / F1 | lead (steps) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    rows = [(n, r) for n, r in res["objects"].items()]
+    rows += [(f"**all {k}**", r) for k, r in res["pooled"].items()]
+    for name, r in rows:
+        mae = r["actp_mae_per_step"]
+        lt = r["lead_time"]
+        lead = "-" if lt["lead_steps_mean"] is None else f"{lt['lead_steps_mean']:.1f}"
+        lines.append(
+            f"| {name} | {r['set']} | {r['trials']} | {r['windows']} "
+            f"| {100 * r['slip_fraction_steps']:.1f}% "
+            f"| {r['actp_mae']:.4f} ({mae[0]:.4f} / {mae[-1]:.4f}) | {r['persistence_mae']:.4f} "
+            f"| {_f(r['classifier_gt']['anywhere'])} | {_f(r['classifier_pred']['anywhere'])} "
+            f"| {_f(r['classifier_pred']['all_steps'])} | {_f(r['classifier_current'])} "
+            f"| {lead} ({lt['proactive_detected']}/{lt['reactive_detected']}/{lt['onsets']}) |"
+        )
+    lines.append("")
+    lines.append(
+        "MAE in sensor units (N), mean over the 48 channels. Lead: mean (reactive - proactive) "
+        "first-alarm step around each slip onset (positive = the prediction warns earlier); in "
+        "brackets onsets detected proactively / reactively / total."
+    )
+    for k, r in res["pooled"].items():
+        lines.append("")
+        lines.append(f"Per-step F1 ({k}, slip at step k of the horizon, k = 1..10):")
+        lines.append("")
+        lines.append("| frames | " + " | ".join(str(i + 1) for i in range(10)) + " |")
+        lines.append("|---|" + "---|" * 10)
+        for src in ("gt", "pred"):
+            f1 = [m["f1"] for m in r[f"classifier_{src}"]["per_step"]]
+            lines.append(f"| {src} | " + " | ".join(_num(v) for v in f1) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def evaluate_main(argv: Sequence[str] | None = None) -> int:
+    """``slipmpc evaluate-models``: metrics JSON + markdown table of exported models."""
+    from .data import load_trials
+
+    p = argparse.ArgumentParser(
+        prog="slipmpc evaluate-models",
+        description="Evaluate exported ACTP + slip classifier ONNX models per object.",
+    )
+    p.add_argument("--data", type=Path, nargs="+", required=True, help="HDF5 file(s)")
+    p.add_argument("--onnx-dir", type=Path, default=Path("onnx"), help="model directory [onnx]")
+    p.add_argument("--suffix", default="", help="file suffix, e.g. _small")
+    p.add_argument("--actp", type=Path, help="ACTP file (default ONNX_DIR/actpSUFFIX.onnx)")
+    p.add_argument("--classifier", type=Path, help="classifier file (default ...)")
+    p.add_argument("--split", type=Path, help="split.json of the training run")
+    p.add_argument("--threshold", type=float, default=0.5)
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--out", type=Path, default=None, help="JSON output [stdout summary only]")
+    p.add_argument("--markdown", type=Path, default=None, help="markdown table output")
+    a = p.parse_args(argv)
+    actp = a.actp or a.onnx_dir / f"actp{a.suffix}.onnx"
+    clf = a.classifier or a.onnx_dir / f"slip_classifier{a.suffix}.onnx"
+    split = json.loads(a.split.read_text()) if a.split else None
+    res = evaluate_models(actp, clf, load_trials(a.data), split, a.threshold, a.threads)
+    res["data_files"] = [str(d) for d in a.data]
+    md = markdown_table(res)
+    if a.out:
+        a.out.parent.mkdir(parents=True, exist_ok=True)
+        a.out.write_text(json.dumps(res, indent=1))
+    if a.markdown:
+        a.markdown.parent.mkdir(parents=True, exist_ok=True)
+        a.markdown.write_text(md)
+    print(md)
+    return 0
