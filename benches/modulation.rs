@@ -45,6 +45,22 @@ fn bench_for<T: Real>(c: &mut Criterion, label: &str) {
         );
     }
     group.finish();
+
+    // The two halves apart, at 256 candidates, to see where the time goes.
+    let candidates = 256;
+    let weights: Vec<T> = values(candidates * modulator.weights_len(), 2, 0.2);
+    let mut out = vec![T::ZERO; candidates * modulator.trajectory_len()];
+    c.bench_function(&format!("modulate_only_{label}/256"), |b| {
+        b.iter(|| {
+            let _ = modulator.modulate_batch_into(black_box(&weights), &mut out);
+            black_box(&out);
+        });
+    });
+    c.bench_function(&format!("project_only_{label}/256"), |b| {
+        b.iter(|| {
+            let _ = bounds.project_batch_in_place(black_box(&mut out), basis.horizon(), &observed);
+        });
+    });
 }
 
 fn modulate_project(c: &mut Criterion) {

@@ -160,7 +160,10 @@ mod tests {
         assert!(GaussianBasis::new(3, 0, 0.015).is_err());
         for w in [0.0, -1.0, f64::NAN, f64::INFINITY] {
             let e = GaussianBasis::new(3, 10, w);
-            assert!(matches!(e, Err(SlipMpcError::InvalidParameter { .. })), "{w}");
+            assert!(
+                matches!(e, Err(SlipMpcError::InvalidParameter { .. })),
+                "{w}"
+            );
         }
     }
 

@@ -11,12 +11,16 @@
 //! Nothing here depends on Python; the pyo3 bindings live in `python.rs` behind the
 //! `python` feature, which maturin enables.
 
+// Tests assert exact equality where the code promises it (w = 0, idempotence).
+#![cfg_attr(test, allow(clippy::float_cmp))]
+
 pub mod basis;
 pub mod error;
 pub mod modulation;
 pub mod projection;
 pub mod real;
 pub mod spherical;
+pub mod trig;
 
 #[cfg(feature = "python")]
 mod python;
@@ -26,7 +30,9 @@ pub use error::{Result, SlipMpcError};
 pub use modulation::{Modulator, modulate};
 pub use projection::{AccelerationBounds, project_acceleration};
 pub use real::Real;
-pub use spherical::{spherical_to_twist, twist_to_spherical, twists_to_spherical, spherical_to_twists};
+pub use spherical::{
+    spherical_to_twist, spherical_to_twists, twist_to_spherical, twists_to_spherical,
+};
 
 /// Number of components of a twist: linear velocity (3) then angular velocity (3).
 pub const TWIST_DIM: usize = 6;

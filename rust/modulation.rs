@@ -16,6 +16,9 @@ use crate::error::{Result, SlipMpcError, ensure_finite, format_shape};
 use crate::spherical::{spherical_to_twist, twist_to_spherical};
 use crate::{Real, TWIST_DIM};
 
+/// (candidate, step) pairs modulated together in [`Modulator::modulate_batch_into`].
+const BLOCK: usize = 64;
+
 /// A reference trajectory prepared for fast repeated modulation: its spherical form and the
 /// basis are computed once, then any number of candidate weights are applied with no
 /// allocation.
@@ -169,9 +172,18 @@ impl<T: Real> Modulator<T> {
                 format!("{} values", out.len()),
             ));
         }
-        for (w, o) in weights.chunks_exact(wl).zip(out.chunks_exact_mut(tl)) {
-            self.modulate_one(w, o);
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the running CPU has AVX2, the only feature `modulate_blocks_avx2` is
+            // compiled for. Same arithmetic, so the results are bit-identical to the
+            // baseline path (no FMA contraction happens in Rust).
+            #[allow(unsafe_code)]
+            unsafe {
+                self.modulate_blocks_avx2(weights, count, out);
+            }
+            return Ok(count);
         }
+        self.modulate_blocks(weights, count, out);
         Ok(count)
     }
 
@@ -187,6 +199,76 @@ impl<T: Real> Modulator<T> {
             }
         }
         z
+    }
+
+    #[inline(always)]
+    fn modulate_blocks(&self, weights: &[T], count: usize, out: &mut [T]) {
+        let steps = count * self.horizon;
+        let mut first = 0;
+        while first < steps {
+            let len = BLOCK.min(steps - first);
+            self.modulate_block(weights, first, len, out);
+            first += len;
+        }
+    }
+
+    /// [`Self::modulate_blocks`] compiled for AVX2 (8 f32 or 4 f64 lanes instead of SSE2's
+    /// 4 or 2): the wheel targets baseline x86-64, so the wide path is chosen at run time.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn modulate_blocks_avx2(&self, weights: &[T], count: usize, out: &mut [T]) {
+        self.modulate_blocks(weights, count, out);
+    }
+
+    /// Modulates the `len ≤ BLOCK` (candidate, step) pairs from flat pair index `first`
+    /// (pair `p` is candidate `p / c`, step `p % c`). Structure of arrays, so that the four
+    /// angle arrays go through one vectorised `sin_cos` each.
+    #[inline(always)]
+    fn modulate_block(&self, weights: &[T], first: usize, len: usize, out: &mut [T]) {
+        let c = self.horizon;
+        let wl = self.weights_len();
+        let mut sph = [[T::ZERO; BLOCK]; TWIST_DIM];
+        let (mut candidate, mut t) = (first / c, first % c);
+        for i in 0..len {
+            let z = self.residual_at(&weights[candidate * wl..(candidate + 1) * wl], t);
+            let s_ref = &self.reference_spherical[t * TWIST_DIM..(t + 1) * TWIST_DIM];
+            for j in 0..TWIST_DIM {
+                sph[j][i] = s_ref[j] + z[j];
+            }
+            t += 1;
+            if t == c {
+                t = 0;
+                candidate += 1;
+            }
+        }
+        let mut sin = [[T::ZERO; BLOCK]; 4];
+        let mut cos = [[T::ZERO; BLOCK]; 4];
+        for (a, angle) in [1, 2, 4, 5].into_iter().enumerate() {
+            T::sin_cos_slice(&sph[angle][..len], &mut sin[a][..len], &mut cos[a][..len]);
+        }
+        let block_out = &mut out[first * TWIST_DIM..(first + len) * TWIST_DIM];
+        let mut t = first % c;
+        for (i, o) in block_out.chunks_exact_mut(TWIST_DIM).enumerate() {
+            let x_ref = &self.reference[t * TWIST_DIM..(t + 1) * TWIST_DIM];
+            let back = &self.reference_round_trip[t * TWIST_DIM..(t + 1) * TWIST_DIM];
+            let rv_xy = sph[0][i] * sin[1][i];
+            let rw_xy = sph[3][i] * sin[3][i];
+            let x = [
+                rv_xy * cos[0][i],
+                rv_xy * sin[0][i],
+                sph[0][i] * cos[1][i],
+                rw_xy * cos[2][i],
+                rw_xy * sin[2][i],
+                sph[3][i] * cos[3][i],
+            ];
+            for j in 0..TWIST_DIM {
+                o[j] = x_ref[j] + (x[j] - back[j]);
+            }
+            t += 1;
+            if t == c {
+                t = 0;
+            }
+        }
     }
 
     #[inline(always)]
@@ -335,7 +417,9 @@ mod tests {
         // at every step: +0.5 on ρ_v speeds a 1 m/s x-motion up to 1.5 m/s; +π/2 on θ_v turns it
         // into a y-motion.
         let basis = GaussianBasis::default();
-        let reference: Vec<f64> = (0..10).flat_map(|_| [1.0, 0.0, 0.0, 0.0, 0.0, 0.0]).collect();
+        let reference: Vec<f64> = (0..10)
+            .flat_map(|_| [1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+            .collect();
         let mut w = [0.0; 18];
         for k in 0..3 {
             w[k * 6] = 0.5;

@@ -209,6 +209,9 @@ mod tests {
             project_acceleration(&mut [0.0; 6], &[0.0, f64::NAN, 0.0, 0.0, 0.0, 0.0], &b),
             Err(SlipMpcError::NonFinite { index: 1, .. })
         ));
-        assert!(b.project_batch_in_place(&mut [0.0; 61], 10, &[0.0; 6]).is_err());
+        assert!(
+            b.project_batch_in_place(&mut [0.0; 61], 10, &[0.0; 6])
+                .is_err()
+        );
     }
 }

@@ -7,8 +7,8 @@
 //! dtype is a `DTypeError`.
 
 use numpy::{
-    PyArray1, PyArrayDescrMethods, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn,
-    PyUntypedArray, PyUntypedArrayMethods,
+    PyArray1, PyArrayDescrMethods, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArray,
+    PyUntypedArrayMethods,
 };
 use pyo3::exceptions::{PyException, PyValueError};
 use pyo3::prelude::*;
@@ -58,14 +58,19 @@ fn exceptions(py: Python<'_>) -> PyResult<&Exceptions> {
             PyTuple::new(py, [base.bind(py).clone(), py.get_type::<PyValueError>()])?,
             "An argument was wrong: its shape, dtype, values or a parameter's range.",
         )?;
-        let sub = |name: &str, doc: &str| {
-            make(name, PyTuple::new(py, [input.bind(py).clone()])?, doc)
-        };
+        let sub =
+            |name: &str, doc: &str| make(name, PyTuple::new(py, [input.bind(py).clone()])?, doc);
         Ok(Exceptions {
             shape: sub("ShapeError", "An array had the wrong shape.")?,
-            dtype: sub("DTypeError", "An array had an element type other than float32/float64.")?,
+            dtype: sub(
+                "DTypeError",
+                "An array had an element type other than float32/float64.",
+            )?,
             non_finite: sub("NonFiniteError", "An input held NaN or infinity.")?,
-            parameter: sub("ParameterError", "A parameter was outside its allowed range.")?,
+            parameter: sub(
+                "ParameterError",
+                "A parameter was outside its allowed range.",
+            )?,
             base,
             input,
         })
@@ -130,9 +135,9 @@ impl FloatInput {
         let shape = array.shape().to_vec();
         let dtype = array.dtype();
         let data = if dtype.is_equiv_to(&numpy::dtype::<f64>(py)) {
-            FloatData::F64(owned::<f64>(array.cast::<PyArrayDyn<f64>>()?.readonly()))
+            FloatData::F64(owned::<f64>(&array.cast::<PyArrayDyn<f64>>()?.readonly()))
         } else if dtype.is_equiv_to(&numpy::dtype::<f32>(py)) {
-            FloatData::F32(owned::<f32>(array.cast::<PyArrayDyn<f32>>()?.readonly()))
+            FloatData::F32(owned::<f32>(&array.cast::<PyArrayDyn<f32>>()?.readonly()))
         } else {
             return Err(SlipMpcError::DType {
                 what: what.to_owned(),
@@ -180,7 +185,7 @@ impl FloatInput {
     }
 }
 
-fn owned<T: numpy::Element + Copy>(array: PyReadonlyArrayDyn<'_, T>) -> Vec<T> {
+fn owned<T: numpy::Element + Copy>(array: &PyReadonlyArrayDyn<'_, T>) -> Vec<T> {
     match array.as_slice() {
         Ok(slice) => slice.to_vec(),
         // Non-contiguous views (slices, transposes) are copied in logical order.
@@ -335,7 +340,11 @@ impl PyGaussianBasis {
     }
 
     fn __getnewargs__(&self) -> (usize, usize, f64) {
-        (self.inner.n_basis(), self.inner.horizon(), self.inner.width())
+        (
+            self.inner.n_basis(),
+            self.inner.horizon(),
+            self.inner.width(),
+        )
     }
 
     fn __eq__(&self, other: &Bound<'_, PyAny>) -> bool {
@@ -365,7 +374,8 @@ fn modulate_values<T: Real>(
     weights: &[T],
 ) -> crate::Result<Vec<T>> {
     let modulator = Modulator::new(basis, reference)?;
-    let mut out = vec![T::ZERO; weights.len() / modulator.weights_len() * modulator.trajectory_len()];
+    let mut out =
+        vec![T::ZERO; weights.len() / modulator.weights_len() * modulator.trajectory_len()];
     modulator.modulate_batch_into(weights, &mut out)?;
     Ok(out)
 }
@@ -385,7 +395,10 @@ fn modulate<'py>(
     if reference.shape != [c, TWIST_DIM] {
         return Err(SlipMpcError::shape(
             "reference",
-            format!("{} (horizon of the basis × 6)", format_shape(&[c, TWIST_DIM])),
+            format!(
+                "{} (horizon of the basis × 6)",
+                format_shape(&[c, TWIST_DIM])
+            ),
             reference.shape_text(),
         )
         .into());

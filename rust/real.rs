@@ -34,6 +34,10 @@ pub trait Real:
     fn to_f64(self) -> f64;
     /// `(sin x, cos x)`.
     fn sin_cos(self) -> (Self, Self);
+    /// `(sin, cos)` of four angles at once, branch-free ([`crate::trig`]).
+    fn sin_cos4(x: [Self; 4]) -> ([Self; 4], [Self; 4]);
+    /// `sin`, `cos` of a slice of angles, vectorised ([`crate::trig`]).
+    fn sin_cos_slice(x: &[Self], sin: &mut [Self], cos: &mut [Self]);
     /// Four-quadrant arctangent of `self / x`.
     fn atan2(self, x: Self) -> Self;
     /// Square root.
@@ -47,7 +51,7 @@ pub trait Real:
 }
 
 macro_rules! impl_real {
-    ($t:ty) => {
+    ($t:ty, $sin_cos4:path, $sin_cos_slice:path) => {
         impl Real for $t {
             const ZERO: Self = 0.0;
             const ONE: Self = 1.0;
@@ -62,6 +66,14 @@ macro_rules! impl_real {
             #[inline(always)]
             fn sin_cos(self) -> (Self, Self) {
                 <$t>::sin_cos(self)
+            }
+            #[inline(always)]
+            fn sin_cos4(x: [Self; 4]) -> ([Self; 4], [Self; 4]) {
+                $sin_cos4(x)
+            }
+            #[inline(always)]
+            fn sin_cos_slice(x: &[Self], sin: &mut [Self], cos: &mut [Self]) {
+                $sin_cos_slice(x, sin, cos)
             }
             #[inline(always)]
             fn atan2(self, x: Self) -> Self {
@@ -94,5 +106,13 @@ macro_rules! impl_real {
     };
 }
 
-impl_real!(f32);
-impl_real!(f64);
+impl_real!(
+    f32,
+    crate::trig::sin_cos4_f32,
+    crate::trig::sin_cos_slice_f32
+);
+impl_real!(
+    f64,
+    crate::trig::sin_cos4_f64,
+    crate::trig::sin_cos_slice_f64
+);

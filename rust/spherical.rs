@@ -53,9 +53,18 @@ pub fn twist_to_spherical<T: Real>(twist: &[T; 6]) -> [T; 6] {
 /// One spherical twist `[ρ_v, θ_v, φ_v, ρ_w, θ_w, φ_w]` → `[V_x, V_y, V_z, W_x, W_y, W_z]`.
 #[inline(always)]
 pub fn spherical_to_twist<T: Real>(s: &[T; 6]) -> [T; 6] {
-    let (vx, vy, vz) = spherical_to_vector(s[0], s[1], s[2]);
-    let (wx, wy, wz) = spherical_to_vector(s[3], s[4], s[5]);
-    [vx, vy, vz, wx, wy, wz]
+    // The four angles go through one branch-free sin_cos (the hot path of modulation).
+    let (sin, cos) = T::sin_cos4([s[1], s[2], s[4], s[5]]);
+    let rv_xy = s[0] * sin[1];
+    let rw_xy = s[3] * sin[3];
+    [
+        rv_xy * cos[0],
+        rv_xy * sin[0],
+        s[0] * cos[1],
+        rw_xy * cos[2],
+        rw_xy * sin[2],
+        s[3] * cos[3],
+    ]
 }
 
 fn map_rows<T: Real>(

@@ -1,14 +1,29 @@
 """Type stubs for the compiled core ``slipmpc._core`` (Rust, pyo3)."""
 
-from typing import Any, TypeAlias
+from typing import Any, TypeAlias, final
 
 import numpy as np
 import numpy.typing as npt
 
-FloatArray: TypeAlias = npt.NDArray[np.float32] | npt.NDArray[np.float64]
+_FloatArray: TypeAlias = npt.NDArray[np.float32] | npt.NDArray[np.float64]
 # ndarrays of float32/float64 keep their precision; scalars and nested sequences are read as
 # float64 and follow a float32 ndarray's precision when mixed with one.
-ArrayLike: TypeAlias = FloatArray | float | Any
+_ArrayLike: TypeAlias = _FloatArray | float | Any
+
+__all__ = [
+    "DTypeError",
+    "GaussianBasis",
+    "InputError",
+    "NonFiniteError",
+    "ParameterError",
+    "ShapeError",
+    "SlipMpcError",
+    "__version__",
+    "modulate",
+    "project_acceleration",
+    "spherical_to_twist",
+    "twist_to_spherical",
+]
 
 __version__: str
 
@@ -30,6 +45,7 @@ class NonFiniteError(InputError):
 class ParameterError(InputError):
     """A parameter was outside its allowed range."""
 
+@final
 class GaussianBasis:
     """Column-normalised Gaussian basis Φ [n_basis, horizon] on normalised time [0, 1].
 
@@ -37,7 +53,9 @@ class GaussianBasis:
     (time step) sums to 1.
     """
 
-    def __init__(self, n_basis: int = 3, horizon: int = 10, width: float = 0.015) -> None: ...
+    def __new__(
+        cls, n_basis: int = 3, horizon: int = 10, width: float = 0.015
+    ) -> GaussianBasis: ...
     @property
     def n_basis(self) -> int: ...
     @property
@@ -50,26 +68,26 @@ class GaussianBasis:
     def matrix(self) -> npt.NDArray[np.float64]:
         """Φ as a new array [n_basis, horizon]."""
     def __getnewargs__(self) -> tuple[int, int, float]: ...
-    def __eq__(self, other: object) -> bool: ...
+    def __eq__(self, other: object, /) -> bool: ...
     def __hash__(self) -> int: ...
 
-def twist_to_spherical(x: ArrayLike) -> FloatArray:
+def twist_to_spherical(x: _ArrayLike) -> _FloatArray:
     """Twists [..., 6] (m/s, rad/s) → spherical [..., 6] (ρ_v, θ_v, φ_v, ρ_w, θ_w, φ_w).
 
     θ = atan2(y, x) ∈ (−π, π], φ = arccos(z/ρ) ∈ [0, π]; a zero vector maps to (0, 0, 0).
     """
 
-def spherical_to_twist(s: ArrayLike) -> FloatArray:
+def spherical_to_twist(s: _ArrayLike) -> _FloatArray:
     """Spherical [..., 6] (ρ_v, θ_v, φ_v, ρ_w, θ_w, φ_w) → twists [..., 6]."""
 
-def modulate(reference: ArrayLike, weights: ArrayLike, basis: GaussianBasis) -> FloatArray:
+def modulate(reference: _ArrayLike, weights: _ArrayLike, basis: GaussianBasis) -> _FloatArray:
     """Executed twists: reference [horizon, 6] + weights [n_basis, 6] → [horizon, 6], or
     weights [N, n_basis, 6] → [N, horizon, 6]. Residuals ζ = wᵀΦ are added in spherical
     coordinates; zero weights return the reference exactly."""
 
 def project_acceleration(
-    trajectory: ArrayLike, observed: ArrayLike, lb: ArrayLike, ub: ArrayLike
-) -> FloatArray:
+    trajectory: _ArrayLike, observed: _ArrayLike, lb: _ArrayLike, ub: _ArrayLike
+) -> _FloatArray:
     """Clamp each step's twist change into [lb, ub] (scalars or [6], lb < 0 < ub), the first
     step measured from the observed twist [6]. trajectory [horizon, 6] or [N, horizon, 6];
     returns the same shape. Idempotent."""
