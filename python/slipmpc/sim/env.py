@@ -1,0 +1,452 @@
+"""The simulated slip-control world: Panda + gripper + tactile pads + a box, at 20 Hz.
+
+Typical use::
+
+    env = SlipEnv()
+    obs = env.reset(object="Domino", motion="tm1", profile="trapezoid", seed=0)
+    while not obs.done:
+        obs = env.step(env.reference[obs.step])
+
+:meth:`SlipEnv.reset` runs the top grasp (approach, close, lift, settle) and returns the
+observation at the start of the task motion (``time = 0``, ``step = 0``, rotation 0).
+Each :meth:`SlipEnv.step` executes one control period (default 50 ms = 25 physics steps of
+2 ms) with the commanded twist ramped linearly from the previous command.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from slipmpc.sim.gripper import GRIPPER_KINDS, Gripper, GripperError, GripperParams, make_gripper
+from slipmpc.sim.objects import ObjectSpec, get_object
+from slipmpc.sim.panda import (
+    CartesianVelocityController,
+    ControllerParams,
+    build_mjcf,
+    solve_ik,
+)
+from slipmpc.sim.tactile import FINGERS, TAXELS, TactileConfig, TactileReader, taxel_name
+from slipmpc.sim.trajectories import DEFAULT_GOAL, DEFAULT_START, reference_twists
+
+#: Default constant grip force per finger (N) of the Franka-like gripper.
+DEFAULT_GRIP_FORCE = 6.0
+#: Slip label threshold on |in-hand rotation| (degrees), as in the paper.
+SLIP_THRESHOLD_DEG = 6.0
+MAX_LINEAR_SPEED = 1.7  # m/s, Panda Cartesian limit
+MAX_ANGULAR_SPEED = 2.5  # rad/s, Panda Cartesian limit
+_CTRL_LAYOUT = (
+    tuple(f"pos{i}" for i in range(1, 8))
+    + tuple(f"vel{i}" for i in range(1, 8))
+    + ("grip0", "grip1")
+)
+_SENSOR_BIT = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
+
+
+class EnvError(ValueError):
+    """Invalid argument to the environment (bad shape, non-finite value, unknown name)."""
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Rates, sensor effects and grasp geometry.
+
+    Attributes:
+        timestep: physics step, s.
+        control_period: control period, s (must be a multiple of ``timestep``).
+        tactile: sensor noise/offset.
+        controller: Cartesian velocity controller settings.
+        gripper_params: response of the ``mhz2`` gripper.
+        grasp_depth: m, pad centre below the object's top face.
+        lift_height: m, lift from the table to the start pose.
+        approach_height: m, descent onto the object.
+        drop_distance: m, object displacement in the hand that counts as dropped.
+        yaw: rad, initial wrist yaw (0: grip axis along the base x axis).
+    """
+
+    timestep: float = 0.002
+    control_period: float = 0.05
+    tactile: TactileConfig = field(default_factory=TactileConfig)
+    controller: ControllerParams = field(default_factory=ControllerParams)
+    gripper_params: GripperParams = field(default_factory=GripperParams)
+    grasp_depth: float = 0.02
+    lift_height: float = 0.05
+    approach_height: float = 0.03
+    drop_distance: float = 0.03
+    yaw: float = 0.0
+
+    def __post_init__(self) -> None:
+        for key in ("timestep", "control_period", "grasp_depth", "lift_height", "drop_distance"):
+            v = getattr(self, key)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0.0):
+                raise EnvError(f"EnvConfig.{key} must be a finite number > 0, got {v!r}")
+        n = self.control_period / self.timestep
+        if abs(n - round(n)) > 1e-6 or round(n) < 1:
+            raise EnvError(
+                f"control_period {self.control_period} s must be a whole multiple of timestep "
+                f"{self.timestep} s"
+            )
+
+    @property
+    def substeps(self) -> int:
+        """Physics steps per control period."""
+        return round(self.control_period / self.timestep)
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What the robot observes at the end of a control period.
+
+    Attributes:
+        tactile: [2, 48] float64, N; finger 0 (+y side) and finger 1; per taxel (shear x,
+            shear y, normal z), see :mod:`slipmpc.sim.tactile` for frames and signs.
+        twist: [6] measured TCP twist (v m/s, ω rad/s), base frame.
+        hand_pos: [3] TCP position, m, base frame.
+        hand_quat: [4] TCP orientation quaternion (w, x, y, z), base frame.
+        rotation_deg: in-hand rotation of the object about the grip axis (hand y) relative
+            to the start of the motion, degrees (positive about +y of the hand).
+        slip: |rotation_deg| > 6°.
+        time: s since the start of the task motion.
+        step: control steps taken since the start of the task motion.
+        done: the reference has been executed, or the object was dropped.
+        dropped: the object left the grasp (moved > ``drop_distance`` or rotated > 60°).
+        grip_force: applied grip force per finger, N.
+    """
+
+    tactile: NDArray[np.float64]
+    twist: NDArray[np.float64]
+    hand_pos: NDArray[np.float64]
+    hand_quat: NDArray[np.float64]
+    rotation_deg: float
+    slip: bool
+    time: float
+    step: int
+    done: bool
+    dropped: bool
+    grip_force: float
+
+
+def hand_rotation(yaw: float) -> NDArray[np.float64]:
+    """TCP rotation (base ← hand) for a top grasp with wrist yaw ``yaw`` (rad), [3, 3].
+
+    At yaw 0 the hand points down (z_h = −z), the grip axis y_h is the base +x axis and
+    x_h = +y of the base.
+    """
+    c, s = math.cos(yaw), math.sin(yaw)
+    rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    r0 = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+    return rz @ r0
+
+
+def _check_twist(twist: object) -> NDArray[np.float64]:
+    try:
+        a = np.asarray(twist, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise EnvError(f"twist must be 6 numbers [vx, vy, vz, wx, wy, wz], got {twist!r}") from None
+    if a.shape != (6,):
+        raise EnvError(f"twist must have shape (6,) [vx, vy, vz, wx, wy, wz], got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise EnvError(f"twist must be finite, got {a.tolist()}")
+    if np.linalg.norm(a[:3]) > MAX_LINEAR_SPEED or np.linalg.norm(a[3:]) > MAX_ANGULAR_SPEED:
+        raise EnvError(
+            f"twist {np.round(a, 3).tolist()} exceeds the Panda's Cartesian limits "
+            f"(|v| <= {MAX_LINEAR_SPEED} m/s, |w| <= {MAX_ANGULAR_SPEED} rad/s)"
+        )
+    return a
+
+
+class SlipEnv:
+    """Panda + tactile gripper + box object; one :meth:`step` = one control period.
+
+    Args:
+        config: rates, noise, grasp geometry (defaults: 2 ms physics, 50 ms control).
+
+    After :meth:`reset`, ``reference`` holds the reference twists [T, 6] of the motion and
+    ``object`` its :class:`ObjectSpec`.
+    """
+
+    def __init__(self, config: EnvConfig | None = None) -> None:
+        self.config = config or EnvConfig()
+        self._models: dict[ObjectSpec, mujoco.MjModel] = {}
+        self.model: mujoco.MjModel | None = None
+        self.data: mujoco.MjData | None = None
+        self.reference: NDArray[np.float64] = np.zeros((0, 6))
+        self.object: ObjectSpec | None = None
+        self.gripper: Gripper | None = None
+        self._step = 0
+        self._dropped = False
+
+    # ------------------------------------------------------------------ setup
+    def _load(self, obj: ObjectSpec) -> None:
+        model = self._models.get(obj)
+        if model is None:
+            model = mujoco.MjModel.from_xml_string(build_mjcf(obj, self.config.timestep))
+            self._models[obj] = model
+        self.model = model
+        self.data = mujoco.MjData(model)
+        m = model
+
+        def nid(kind: mujoco.mjtObj, name: str) -> int:
+            return int(mujoco.mj_name2id(m, kind, name))
+
+        self._site = nid(mujoco.mjtObj.mjOBJ_SITE, "tcp")
+        self._obj_body = nid(mujoco.mjtObj.mjOBJ_BODY, "object")
+        self._obj_qadr = int(m.jnt_qposadr[nid(mujoco.mjtObj.mjOBJ_JOINT, "object")])
+        self._obj_dadr = int(m.jnt_dofadr[nid(mujoco.mjtObj.mjOBJ_JOINT, "object")])
+        self._table = nid(mujoco.mjtObj.mjOBJ_GEOM, "table")
+        order = [nid(mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in _CTRL_LAYOUT]
+        if order != list(range(len(_CTRL_LAYOUT))):
+            raise RuntimeError(f"unexpected actuator order {order} in the generated model")
+        self._finger_qadr = np.array(
+            [m.jnt_qposadr[nid(mujoco.mjtObj.mjOBJ_JOINT, f"finger{f}")] for f in range(FINGERS)]
+        )
+        adr = np.array(
+            [
+                [
+                    m.sensor_adr[nid(mujoco.mjtObj.mjOBJ_SENSOR, f"s_{taxel_name(f, k)}")]
+                    for k in range(TAXELS)
+                ]
+                for f in range(FINGERS)
+            ]
+        )
+        self._tactile = TactileReader(adr, self.config.tactile)
+        self._ctrl = CartesianVelocityController(m, self.data, self.config.controller)
+
+    def reset(
+        self,
+        object: str | ObjectSpec = "Domino",
+        motion: str = "tm1",
+        profile: str = "trapezoid",
+        start: object = DEFAULT_START,
+        goal: object = DEFAULT_GOAL,
+        gripper: str = "franka",
+        grip_force: float = DEFAULT_GRIP_FORCE,
+        seed: int = 0,
+        *,
+        time_stretch: float = 1.0,
+        reference: NDArray[np.float64] | None = None,
+        yaw: float | None = None,
+    ) -> Observation:
+        """Grasp ``object`` at ``start`` and return the observation before the motion.
+
+        Args:
+            object: catalogue name or an :class:`ObjectSpec`.
+            motion, profile, goal, time_stretch: select ``self.reference`` via
+                :func:`~slipmpc.sim.trajectories.reference_twists`.
+            start: TCP start position (m, [3]); the object is picked from a table below it.
+            gripper: ``franka`` (constant force) or ``mhz2`` (force commandable).
+            grip_force: initial grip force per finger, N.
+            seed: seeds the tactile offset and noise (the physics itself is deterministic).
+            reference: explicit reference twists [T, 6] instead of motion/profile/goal.
+            yaw: initial wrist yaw (rad); default ``config.yaw``.
+
+        Raises:
+            EnvError, ObjectSpecError, TrajectoryError, GripperError: invalid arguments (the
+                message lists what is allowed).
+        """
+        obj = object if isinstance(object, ObjectSpec) else get_object(object)
+        if gripper not in GRIPPER_KINDS:
+            raise GripperError(
+                f"unknown gripper kind {gripper!r}; valid kinds: {list(GRIPPER_KINDS)}"
+            )
+        if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+            raise EnvError(f"seed must be a non-negative integer, got {seed!r}")
+        cfg = self.config
+        if reference is None:
+            ref = reference_twists(
+                motion, profile, start, goal, time_stretch=time_stretch, dt=cfg.control_period
+            )
+        else:
+            ref = np.asarray(reference, dtype=np.float64)
+            if ref.ndim != 2 or ref.shape[1] != 6 or ref.shape[0] < 1:
+                raise EnvError(f"reference must have shape (T >= 1, 6), got {ref.shape}")
+            if not np.all(np.isfinite(ref)):
+                raise EnvError("reference must be finite")
+        p_start = np.asarray(start, dtype=np.float64)
+        if p_start.shape != (3,) or not np.all(np.isfinite(p_start)):
+            raise EnvError(f"start must be a finite [x, y, z] in m, got {start!r}")
+        self.gripper = make_gripper(gripper, grip_force, cfg.timestep, cfg.gripper_params)
+        self._load(obj)
+        self.object = obj
+        self.reference = ref
+        m, d = self.model, self.data
+        assert m is not None
+        assert d is not None
+        self._tactile.reset(np.random.SeedSequence([int(seed), 0x51]))
+
+        yaw0 = cfg.yaw if yaw is None else float(yaw)
+        rot = hand_rotation(yaw0)
+        grasp = p_start - np.array([0.0, 0.0, cfg.lift_height])
+        approach = grasp + np.array([0.0, 0.0, cfg.approach_height])
+        solve_ik(m, d, approach, rot)
+        # Object on the table, aligned with the hand, pad centre grasp_depth below its top.
+        sz = obj.size[2]
+        centre = grasp + np.array([0.0, 0.0, cfg.grasp_depth - sz / 2.0])
+        quat = np.empty(4)
+        mujoco.mju_mat2Quat(
+            quat, np.column_stack((rot[:, 0], rot[:, 1], np.cross(rot[:, 0], rot[:, 1]))).reshape(9)
+        )
+        # the object's z must point up: its frame is (x_h, y_h, x_h × y_h = z_h) with z_h down
+        # flipped, i.e. rotate by π about x_h.
+        r_obj = np.column_stack((rot[:, 0], -rot[:, 1], -rot[:, 2]))
+        mujoco.mju_mat2Quat(quat, r_obj.reshape(9))
+        d.qpos[self._obj_qadr : self._obj_qadr + 3] = centre
+        d.qpos[self._obj_qadr + 3 : self._obj_qadr + 7] = quat
+        d.qvel[:] = 0.0
+        d.qpos[self._finger_qadr] = 0.0
+        m.geom_pos[self._table] = [centre[0], centre[1], centre[2] - sz / 2.0 - 0.01]
+        m.geom_contype[self._table] = 1
+        m.geom_conaffinity[self._table] = 1
+        mujoco.mj_forward(m, d)
+        self._ctrl.reset()
+        d.ctrl[14:] = 0.0
+
+        # Grasp sequence: approach, close, lift, settle.
+        dt_c = cfg.control_period
+        n_app = max(1, round(0.25 / dt_c))
+        for tw in _smooth_move(np.array([0.0, 0.0, -cfg.approach_height]), n_app, dt_c):
+            self._period(tw, grip=-1.0)
+        self._period(np.zeros(6), grip=-1.0)
+        n_close = max(1, round(0.3 / dt_c))
+        for _ in range(n_close):
+            self._period(np.zeros(6), grip=None)
+        n_lift = max(1, round(0.4 / dt_c))
+        for tw in _smooth_move(np.array([0.0, 0.0, cfg.lift_height]), n_lift, dt_c):
+            self._period(tw, grip=None)
+        m.geom_contype[self._table] = 0
+        m.geom_conaffinity[self._table] = 0
+        for _ in range(max(1, round(0.15 / dt_c))):
+            self._period(np.zeros(6), grip=None)
+
+        self._t0 = d.time
+        self._step = 0
+        self._dropped = False
+        r_h, r_o, p_h, p_o = self._poses()
+        self._rel_rot0 = r_h.T @ r_o
+        self._rel_pos0 = r_h.T @ (p_o - p_h)
+        return self._observe()
+
+    # ------------------------------------------------------------------ stepping
+    def _period(self, twist: NDArray[np.float64], grip: float | None) -> None:
+        """One control period; ``grip=None`` uses the gripper model, else a raw force (N).
+
+        Sensors are computed only in the period's last physics step (the only one read).
+        """
+        m, d = self.model, self.data
+        assert m is not None
+        assert d is not None
+        assert self.gripper is not None
+        n = self.config.substeps
+        dt = self.config.timestep
+        cmd = np.empty((n, 16))
+        cmd[:, :14] = self._ctrl.begin_period(twist, n, dt)
+        if grip is None:
+            gr = self.gripper
+            cmd[:, 14] = [gr.update(dt) for _ in range(n)]
+        else:
+            cmd[:, 14] = grip
+        cmd[:, 15] = cmd[:, 14]
+        ctrl = d.ctrl
+        opt = m.opt
+        off = opt.disableflags | _SENSOR_BIT
+        on = opt.disableflags & ~_SENSOR_BIT
+        opt.disableflags = off
+        for s in range(n - 1):
+            ctrl[:] = cmd[s]
+            mujoco.mj_step(m, d)
+        opt.disableflags = on
+        ctrl[:] = cmd[n - 1]
+        mujoco.mj_step(m, d)
+
+    def step(self, twist: object, force: float | None = None) -> Observation:
+        """Execute one control period with ``twist`` [6] (m/s, rad/s, base frame).
+
+        Args:
+            twist: commanded TCP twist at the end of this period (ramped from the last one).
+            force: new grip force command, N per finger (``mhz2`` gripper only).
+
+        Raises:
+            EnvError: wrong shape, non-finite or over-limit twist, or stepping before reset.
+            GripperError: a force command to the constant-force gripper or out of range.
+        """
+        if self.data is None:
+            raise EnvError("call reset() before step()")
+        tw = _check_twist(twist)
+        assert self.gripper is not None
+        if force is not None:
+            self.gripper.command(force)
+        self._period(tw, grip=None)
+        self._step += 1
+        return self._observe()
+
+    # ------------------------------------------------------------------ observation
+    def _poses(
+        self,
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        d = self.data
+        assert d is not None
+        r_h = d.site_xmat[self._site].reshape(3, 3).copy()
+        r_o = d.xmat[self._obj_body].reshape(3, 3).copy()
+        return r_h, r_o, d.site_xpos[self._site].copy(), d.xpos[self._obj_body].copy()
+
+    def _observe(self) -> Observation:
+        m, d = self.model, self.data
+        assert m is not None
+        assert d is not None
+        assert self.gripper is not None
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        mujoco.mj_comVel(m, d)
+        r_h, r_o, p_h, p_o = self._poses()
+        rel = (r_h.T @ r_o) @ self._rel_rot0.T if self._step >= 0 else np.eye(3)
+        rot_deg = (
+            math.degrees(math.atan2(rel[0, 2], rel[2, 2])) if hasattr(self, "_rel_rot0") else 0.0
+        )
+        disp = (
+            float(np.linalg.norm(r_h.T @ (p_o - p_h) - self._rel_pos0))
+            if hasattr(self, "_rel_pos0")
+            else 0.0
+        )
+        tilt = math.degrees(math.acos(max(-1.0, min(1.0, (np.trace(rel) - 1.0) / 2.0))))
+        if disp > self.config.drop_distance or tilt > 60.0:
+            self._dropped = True
+        vel = np.empty(6)
+        mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, self._site, vel, 0)
+        quat = np.empty(4)
+        mujoco.mju_mat2Quat(quat, r_h.reshape(9))
+        done = self._dropped or self._step >= len(self.reference)
+        return Observation(
+            tactile=self._tactile.read(d.sensordata, r_h),
+            twist=np.concatenate((vel[3:], vel[:3])),
+            hand_pos=p_h,
+            hand_quat=quat,
+            rotation_deg=rot_deg,
+            slip=abs(rot_deg) > SLIP_THRESHOLD_DEG,
+            time=d.time - self._t0,
+            step=self._step,
+            done=done,
+            dropped=self._dropped,
+            grip_force=self.gripper.force,
+        )
+
+    def finger_opening(self) -> float:
+        """Distance between the pad surfaces, m."""
+        assert self.data is not None
+        return float(0.08 - self.data.qpos[self._finger_qadr].sum())
+
+
+def _smooth_move(delta: NDArray[np.float64], n: int, dt: float) -> list[NDArray[np.float64]]:
+    """Twists [n+1 rows incl. final zero] of a quintic move by ``delta`` (m) in ``n`` periods."""
+    dur = n * dt
+    out = []
+    for k in range(n + 1):
+        tau = min(1.0, (k + 1) * dt / dur)
+        sdot = 30.0 * tau**2 * (1.0 - tau) ** 2 / dur
+        tw = np.zeros(6)
+        tw[:3] = sdot * delta
+        out.append(tw)
+    return out

@@ -1,0 +1,296 @@
+"""Box-shaped objects grasped from the top: the paper's training/test sets and user specs.
+
+Frames and units
+----------------
+Every object is a solid box described in its own frame, which at grasp time is aligned
+with the hand: ``x`` is the horizontal axis in the plane of the finger pads, ``y`` is the
+axis along which the fingers close (the *grip axis*; in-hand rotation is measured about
+it) and ``z`` points up. ``size`` is the full edge length ``[x, y, z]`` in metres,
+``mass`` in kilograms, ``com_offset`` ``[x, y, z]`` in metres from the box centre (a box
+whose contents settled at the bottom has a negative ``z`` offset) and ``friction`` the
+Coulomb coefficient μ between the object's surface and the tactile pads.
+
+The catalogue values are plausible simulated analogues of the supermarket boxes of the
+paper (Supplementary Table 2): dimensions of the real packets, masses of their contents.
+They were then calibrated (see :mod:`slipmpc.sim.calibration`) so that the paper's
+reference motions make a fair share of them slip under the default grip force.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+#: Largest object width along the grip axis that fits between the open fingers (m).
+MAX_GRIP_WIDTH = 0.075
+#: Smallest object width the closed fingers can still squeeze (m).
+MIN_GRIP_WIDTH = 0.01
+
+OBJECT_KEYS: tuple[str, ...] = ("name", "size", "mass", "com_offset", "friction")
+
+
+class ObjectSpecError(ValueError):
+    """An object name is unknown or an object specification is invalid."""
+
+
+@dataclass(frozen=True)
+class ObjectSpec:
+    """A box-shaped object.
+
+    Attributes:
+        name: identifier (also the HDF5 attribute ``object``).
+        size: full box edge lengths ``(x, y, z)`` in m; ``y`` is the grip axis.
+        mass: kg.
+        com_offset: centre of mass ``(x, y, z)`` in m relative to the box centre.
+        friction: Coulomb friction coefficient μ against the finger pads.
+    """
+
+    name: str
+    size: tuple[float, float, float]
+    mass: float
+    com_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    friction: float = 0.5
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name.strip():
+            raise ObjectSpecError(f"object name must be a non-empty string, got {self.name!r}")
+        size = _vec3(self.name, "size", self.size)
+        com = _vec3(self.name, "com_offset", self.com_offset)
+        object.__setattr__(self, "size", size)
+        object.__setattr__(self, "com_offset", com)
+        if any(s <= 0.0 for s in size):
+            raise ObjectSpecError(f"{self.name}: size must be positive in every axis, got {size}")
+        if not MIN_GRIP_WIDTH <= size[1] <= MAX_GRIP_WIDTH:
+            raise ObjectSpecError(
+                f"{self.name}: size[1] (width along the grip axis) = {size[1]} m must lie in "
+                f"[{MIN_GRIP_WIDTH}, {MAX_GRIP_WIDTH}] m to fit the gripper"
+            )
+        if size[2] < 0.05 or size[0] < 0.03:
+            raise ObjectSpecError(
+                f"{self.name}: the box must be at least 0.03 m long (x) and 0.05 m tall (z) "
+                f"for the 4x4 pad to grasp it from the top, got size {size}"
+            )
+        if max(size) > 0.4:
+            raise ObjectSpecError(f"{self.name}: size {size} exceeds 0.4 m in some axis")
+        mass = _finite(self.name, "mass", self.mass)
+        if not 0.01 <= mass <= 2.0:
+            raise ObjectSpecError(f"{self.name}: mass = {mass} kg must lie in [0.01, 2.0] kg")
+        object.__setattr__(self, "mass", mass)
+        for axis, (c, s) in enumerate(zip(com, size, strict=True)):
+            if abs(c) > 0.45 * s:
+                raise ObjectSpecError(
+                    f"{self.name}: com_offset[{axis}] = {c} m must stay inside the box "
+                    f"(|offset| <= 0.45 * size[{axis}] = {0.45 * s:.4f} m)"
+                )
+        mu = _finite(self.name, "friction", self.friction)
+        if not 0.05 <= mu <= 2.0:
+            raise ObjectSpecError(f"{self.name}: friction = {mu} must lie in [0.05, 2.0]")
+        object.__setattr__(self, "friction", mu)
+
+    def inertia(self) -> tuple[float, float, float]:
+        """Principal moments of inertia (kg m²) of the box about its centre of mass.
+
+        A uniform box about its centre, moved to the centre of mass (parallel axis theorem
+        with the offset), approximating a packet whose contents have settled.
+        """
+        x, y, z = self.size
+        m = self.mass
+        cx, cy, cz = self.com_offset
+        ixx = m * (y * y + z * z) / 12.0
+        iyy = m * (x * x + z * z) / 12.0
+        izz = m * (x * x + y * y) / 12.0
+        # The distribution that shifts the COM is more compact than a uniform fill: shrink
+        # the moments accordingly (never below 20 % of the uniform value).
+        shrink = max(0.2, 1.0 - 2.0 * math.sqrt((cx / x) ** 2 + (cy / y) ** 2 + (cz / z) ** 2))
+        return (ixx * shrink, iyy * shrink, izz * shrink)
+
+    def to_attrs(self) -> dict[str, Any]:
+        """Flat, HDF5-attribute friendly dict of the specification."""
+        return {
+            "name": self.name,
+            "size": np.asarray(self.size, dtype=np.float64),
+            "mass": float(self.mass),
+            "com_offset": np.asarray(self.com_offset, dtype=np.float64),
+            "friction": float(self.friction),
+        }
+
+    @classmethod
+    def from_mapping(cls, spec: Mapping[str, Any], source: str = "spec") -> ObjectSpec:
+        """Build from a dict with keys ``name, size, mass`` and optional ``com_offset, friction``.
+
+        Raises:
+            ObjectSpecError: on unknown or missing keys, or on invalid values; the message
+                lists the allowed keys.
+        """
+        if not isinstance(spec, Mapping):
+            raise ObjectSpecError(f"{source}: an object spec must be a table/dict, got {spec!r}")
+        unknown = sorted(set(spec) - set(OBJECT_KEYS))
+        if unknown:
+            raise ObjectSpecError(
+                f"{source}: unknown key(s) {unknown}; allowed keys are {list(OBJECT_KEYS)}"
+            )
+        missing = [k for k in ("name", "size", "mass") if k not in spec]
+        if missing:
+            raise ObjectSpecError(
+                f"{source}: missing required key(s) {missing}; required: ['name', 'size', "
+                f"'mass'], optional: ['com_offset', 'friction']"
+            )
+        return cls(
+            name=spec["name"],
+            size=spec["size"],
+            mass=spec["mass"],
+            com_offset=spec.get("com_offset", (0.0, 0.0, 0.0)),
+            friction=spec.get("friction", 0.5),
+        )
+
+
+def _finite(name: str, key: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float | np.floating | np.integer):
+        raise ObjectSpecError(f"{name}: {key} must be a number, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ObjectSpecError(f"{name}: {key} must be finite, got {v}")
+    return v
+
+
+def _vec3(name: str, key: str, value: Any) -> tuple[float, float, float]:
+    if isinstance(value, str | bytes) or not isinstance(value, Iterable):
+        raise ObjectSpecError(f"{name}: {key} must be a list [x, y, z] of numbers, got {value!r}")
+    items = list(value)
+    if len(items) != 3:
+        raise ObjectSpecError(
+            f"{name}: {key} must have exactly 3 entries [x, y, z], got {len(items)}"
+        )
+    x, y, z = (_finite(name, f"{key}[{i}]", v) for i, v in enumerate(items))
+    return (x, y, z)
+
+
+# Columns: size [x, y(grip), z] m, mass kg, com_offset [x, y, z] m, friction.
+_TRAIN: tuple[ObjectSpec, ...] = (
+    ObjectSpec("BreadSticks", (0.070, 0.040, 0.220), 0.200, (0.006, 0.0, -0.030), 0.35),
+    ObjectSpec("Cornflour", (0.090, 0.050, 0.140), 0.400, (0.000, 0.0, -0.025), 0.50),
+    ObjectSpec("RavitaThins", (0.100, 0.045, 0.160), 0.250, (-0.006, 0.0, -0.025), 0.40),
+    ObjectSpec("PuffPastry", (0.120, 0.035, 0.180), 0.375, (0.008, 0.0, -0.015), 0.50),
+    ObjectSpec("Grissini", (0.080, 0.035, 0.250), 0.150, (0.005, 0.0, -0.040), 0.35),
+    ObjectSpec("BatterMix", (0.100, 0.040, 0.150), 0.260, (0.006, 0.0, -0.030), 0.40),
+    ObjectSpec("JaffaCake", (0.070, 0.055, 0.200), 0.300, (-0.004, 0.0, 0.000), 0.50),
+    ObjectSpec("Kleenex", (0.110, 0.060, 0.120), 0.100, (0.000, 0.0, 0.000), 0.60),
+    ObjectSpec("Cheezeit", (0.130, 0.045, 0.190), 0.300, (0.010, 0.0, -0.020), 0.45),
+    ObjectSpec("Rice", (0.090, 0.050, 0.170), 0.400, (0.000, 0.0, -0.035), 0.55),
+)
+_TEST: tuple[ObjectSpec, ...] = (
+    ObjectSpec("CupASoup", (0.080, 0.055, 0.120), 0.150, (0.000, 0.0, -0.010), 0.40),
+    ObjectSpec("Carrs", (0.100, 0.040, 0.170), 0.250, (0.006, 0.0, -0.020), 0.40),
+    ObjectSpec("Domino", (0.120, 0.050, 0.180), 0.350, (0.004, 0.0, -0.030), 0.50),
+)
+
+#: The ten training objects, by name.
+TRAIN_OBJECTS: dict[str, ObjectSpec] = {o.name: o for o in _TRAIN}
+#: The three held-out test objects, by name.
+TEST_OBJECTS: dict[str, ObjectSpec] = {o.name: o for o in _TEST}
+#: All thirteen catalogue objects.
+ALL_OBJECTS: dict[str, ObjectSpec] = {**TRAIN_OBJECTS, **TEST_OBJECTS}
+#: Names accepted as object *sets* by :func:`resolve_objects`.
+OBJECT_SETS: tuple[str, ...] = ("train", "test", "all")
+
+
+def _norm(name: str) -> str:
+    return "".join(ch for ch in name.lower() if ch.isalnum())
+
+
+_BY_NORM: dict[str, ObjectSpec] = {_norm(k): v for k, v in ALL_OBJECTS.items()}
+
+
+def get_object(name: str) -> ObjectSpec:
+    """Look up a catalogue object by name (case, spaces, dashes and underscores ignored).
+
+    Raises:
+        ObjectSpecError: the name is unknown; the message lists the valid names.
+    """
+    if not isinstance(name, str):
+        raise ObjectSpecError(f"object name must be a string, got {name!r}")
+    try:
+        return _BY_NORM[_norm(name)]
+    except KeyError:
+        raise ObjectSpecError(
+            f"unknown object {name!r}; valid names: {sorted(ALL_OBJECTS)} "
+            f"(or a set: {list(OBJECT_SETS)}, or a TOML file of user objects)"
+        ) from None
+
+
+def load_objects_toml(path: str | Path) -> list[ObjectSpec]:
+    """Read user objects from a TOML file.
+
+    Either one object at the top level (keys ``name``, ``size``, ``mass``, optional
+    ``com_offset``, ``friction``) or several as an array of tables ``[[object]]``::
+
+        [[object]]
+        name = "Tea"
+        size = [0.08, 0.05, 0.15]
+        mass = 0.25
+        com_offset = [0.0, 0.0, -0.02]
+        friction = 0.5
+
+    Raises:
+        ObjectSpecError: unreadable TOML, unknown/missing keys or invalid values.
+        FileNotFoundError: the file does not exist.
+    """
+    p = Path(path)
+    try:
+        doc = tomllib.loads(p.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise ObjectSpecError(f"{p}: not valid TOML: {exc}") from exc
+    if "object" in doc:
+        extra = sorted(set(doc) - {"object"})
+        if extra:
+            raise ObjectSpecError(
+                f"{p}: with [[object]] tables no other top-level keys are allowed, got {extra}"
+            )
+        tables = doc["object"]
+        if not isinstance(tables, list) or not tables:
+            raise ObjectSpecError(f"{p}: 'object' must be a non-empty array of tables [[object]]")
+        return [ObjectSpec.from_mapping(t, f"{p}[object {i}]") for i, t in enumerate(tables)]
+    return [ObjectSpec.from_mapping(doc, str(p))]
+
+
+def resolve_objects(selection: str) -> list[ObjectSpec]:
+    """Turn a CLI-style selection into object specs.
+
+    ``selection`` is ``"train"``, ``"test"``, ``"all"``, a comma-separated list of catalogue
+    names, or the path of a ``.toml`` file of user objects (items may be mixed:
+    ``"Rice,my_objects.toml"``).
+
+    Raises:
+        ObjectSpecError: empty selection or unknown name (the message lists valid names).
+    """
+    items = [s.strip() for s in selection.split(",") if s.strip()]
+    if not items:
+        raise ObjectSpecError(
+            f"empty object selection {selection!r}; use one of {list(OBJECT_SETS)} or names "
+            f"from {sorted(ALL_OBJECTS)}"
+        )
+    out: list[ObjectSpec] = []
+    for item in items:
+        low = item.lower()
+        if low == "train":
+            out.extend(TRAIN_OBJECTS.values())
+        elif low == "test":
+            out.extend(TEST_OBJECTS.values())
+        elif low == "all":
+            out.extend(ALL_OBJECTS.values())
+        elif low.endswith(".toml"):
+            out.extend(load_objects_toml(item))
+        else:
+            out.append(get_object(item))
+    seen: dict[str, ObjectSpec] = {}
+    for o in out:
+        if o.name in seen and seen[o.name] != o:
+            raise ObjectSpecError(f"two different objects share the name {o.name!r}")
+        seen[o.name] = o
+    return list(seen.values())

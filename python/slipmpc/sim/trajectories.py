@@ -1,0 +1,273 @@
+"""Reference Cartesian velocity trajectories: profiles, the paper's task motions, random motions.
+
+All trajectories are TCP twists ``[v_x, v_y, v_z, ω_x, ω_y, ω_z]`` in the robot base frame
+(m/s, rad/s), sampled at the control rate: row ``k`` is the twist to be reached at the
+*end* of control period ``k`` (the environment ramps linearly from row ``k−1`` to row
+``k`` over the period), so the piecewise-linear command reproduces the profile. A few zero
+rows (``hold``) are appended so the object's behaviour after the stop is observed.
+
+Velocity profiles (``s(τ)`` is the normalised path position, τ = t / T):
+
+* ``trapezoid``: constant acceleration for ``accel_time``, cruise at ``v_max``, symmetric
+  deceleration (triangular if the path is too short to reach ``v_max``). The public code's
+  values are the default: ``v_max = 0.4`` m/s, ``accel_time = 0.4375`` s.
+* ``cubic``: cubic position polynomial ``s = 3τ² − 2τ³`` (parabolic velocity).
+* ``quintic``: quintic position polynomial ``s = 10τ³ − 15τ⁴ + 6τ⁵`` (quartic velocity).
+
+``cubic`` and ``quintic`` take the trapezoid's duration for the same path, so the three
+profiles cover the same path in the same time with different acceleration shapes.
+
+Task motions between ``start`` and ``goal`` TCP positions (m):
+
+* ``tm1``: straight line in the horizontal plane.
+* ``tm2``: the same line while the wrist yaws by ``yaw`` (default π/2) in sync.
+* ``tm3``: in the vertical plane through start and goal: up to an apex ``lift`` (default
+  0.15 m) above the midpoint, then down to the goal; two profiled segments.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+PROFILES: tuple[str, ...] = ("trapezoid", "cubic", "quintic")
+MOTIONS: tuple[str, ...] = ("tm1", "tm2", "tm3")
+DEFAULT_START: tuple[float, float, float] = (0.4, -0.3, 0.3)
+DEFAULT_GOAL: tuple[float, float, float] = (0.1, 0.25, 0.3)
+NOVEL_START: tuple[float, float, float] = (0.3, 0.4, 0.3)
+NOVEL_GOAL: tuple[float, float, float] = (0.15, -0.2, 0.3)
+POSE_SETS: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] = {
+    "default": (DEFAULT_START, DEFAULT_GOAL),
+    "novel": (NOVEL_START, NOVEL_GOAL),
+}
+V_MAX = 0.835  # m/s
+ACCEL_TIME = 0.4375  # s
+CONTROL_DT = 0.05  # s
+
+#: Workspace (TCP position, base frame, m) for random motions: (low, high) per axis.
+WORKSPACE: tuple[tuple[float, float], tuple[float, float], tuple[float, float]] = (
+    (0.25, 0.6),
+    (-0.4, 0.4),
+    (0.3, 0.45),
+)
+
+
+class TrajectoryError(ValueError):
+    """Invalid profile/motion name or trajectory parameter."""
+
+
+@dataclass(frozen=True)
+class TrapezoidParams:
+    """Trapezoid limits: peak speed ``v_max`` (m/s) and acceleration time ``accel_time`` (s)."""
+
+    v_max: float = V_MAX
+    accel_time: float = ACCEL_TIME
+
+    def __post_init__(self) -> None:
+        for key in ("v_max", "accel_time"):
+            v = getattr(self, key)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0.0):
+                raise TrajectoryError(
+                    f"TrapezoidParams.{key} must be a finite number > 0, got {v!r}"
+                )
+
+
+def _check_name(kind: str, value: str, allowed: tuple[str, ...]) -> str:
+    if not isinstance(value, str) or value.lower() not in allowed:
+        raise TrajectoryError(f"unknown {kind} {value!r}; valid {kind}s: {list(allowed)}")
+    return value.lower()
+
+
+def _check_vec3(name: str, v: object) -> NDArray[np.float64]:
+    try:
+        a = np.asarray(v, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise TrajectoryError(f"{name} must be 3 numbers (x, y, z) in m, got {v!r}") from None
+    if a.shape != (3,):
+        raise TrajectoryError(f"{name} must have shape (3,) (x, y, z) in m, got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise TrajectoryError(f"{name} must be finite, got {a.tolist()}")
+    return a
+
+
+def trapezoid_duration(distance: float, params: TrapezoidParams) -> float:
+    """Duration (s) of a trapezoid covering ``distance`` (m) under ``params``."""
+    d_acc = params.v_max * params.accel_time  # distance of accel + decel phases together
+    if distance >= d_acc:
+        return 2.0 * params.accel_time + (distance - d_acc) / params.v_max
+    # triangular: same acceleration, lower peak
+    acc = params.v_max / params.accel_time
+    return 2.0 * math.sqrt(distance / acc)
+
+
+def normalised_speed(
+    profile: str, t: NDArray[np.float64], duration: float, distance: float, params: TrapezoidParams
+) -> NDArray[np.float64]:
+    """ṡ(t) (1/s) of a unit path traversed in ``duration`` s; zero outside [0, duration].
+
+    For the trapezoid, ``distance`` (m) and ``params`` fix the acceleration phases.
+    """
+    profile = _check_name("profile", profile, PROFILES)
+    tt = np.clip(np.asarray(t, dtype=np.float64), 0.0, duration)
+    if profile == "cubic":
+        tau = tt / duration
+        return 6.0 * tau * (1.0 - tau) / duration
+    if profile == "quintic":
+        tau = tt / duration
+        return 30.0 * tau**2 * (1.0 - tau) ** 2 / duration
+    if distance <= 0.0:
+        return np.zeros_like(tt)
+    acc = params.v_max / params.accel_time
+    ta = min(params.accel_time, duration / 2.0)
+    v = np.minimum.reduce([acc * tt, np.full_like(tt, acc * ta), acc * (duration - tt)])
+    return np.maximum(v, 0.0) / distance
+
+
+@dataclass(frozen=True)
+class _Segment:
+    dpos: NDArray[np.float64]  # m
+    dyaw: float  # rad
+    duration: float  # s
+
+
+def _segments_twists(
+    segments: list[_Segment], profile: str, params: TrapezoidParams, dt: float, hold: float
+) -> NDArray[np.float64]:
+    rows: list[NDArray[np.float64]] = []
+    for seg in segments:
+        dist = float(np.linalg.norm(seg.dpos))
+        n = max(1, math.ceil(seg.duration / dt - 1e-9))
+        t = (np.arange(n) + 1.0) * dt
+        sdot = normalised_speed(profile, t, seg.duration, dist, params)
+        tw = np.zeros((n, 6))
+        tw[:, :3] = sdot[:, None] * seg.dpos[None, :]
+        tw[:, 5] = sdot * seg.dyaw
+        rows.append(tw)
+    rows.append(np.zeros((max(0, round(hold / dt)), 6)))
+    return np.concatenate(rows, axis=0)
+
+
+def reference_twists(
+    motion: str = "tm1",
+    profile: str = "trapezoid",
+    start: object = DEFAULT_START,
+    goal: object = DEFAULT_GOAL,
+    *,
+    params: TrapezoidParams | None = None,
+    time_stretch: float = 1.0,
+    yaw: float = math.pi / 2,
+    lift: float = 0.15,
+    dt: float = CONTROL_DT,
+    hold: float = 0.5,
+) -> NDArray[np.float64]:
+    """The paper's reference trajectory as twists, shape [T, 6] (m/s, rad/s, base frame).
+
+    Args:
+        motion: ``tm1`` | ``tm2`` | ``tm3``.
+        profile: ``trapezoid`` | ``cubic`` | ``quintic``.
+        start, goal: TCP positions (m), shape [3].
+        params: trapezoid limits (default: the public code's 0.4 m/s, 0.4375 s).
+        time_stretch: ≥ 0.2; the same path executed ``time_stretch`` times slower
+            (velocities / k, accelerations / k²).
+        yaw: wrist yaw rotation of ``tm2`` (rad).
+        lift: apex height of ``tm3`` above the start/goal midpoint (m).
+        dt: control period (s).
+        hold: zero-twist time appended at the end (s).
+
+    Raises:
+        TrajectoryError: unknown motion/profile (lists the valid ones) or bad parameters.
+    """
+    motion = _check_name("motion", motion, MOTIONS)
+    profile = _check_name("profile", profile, PROFILES)
+    p0 = _check_vec3("start", start)
+    p1 = _check_vec3("goal", goal)
+    for key, val, lo in (
+        ("time_stretch", time_stretch, 0.2),
+        ("dt", dt, 1e-4),
+        ("hold", hold, 0.0),
+    ):
+        if not (isinstance(val, int | float) and math.isfinite(val) and val >= lo):
+            raise TrajectoryError(f"{key} must be a finite number >= {lo}, got {val!r}")
+    base = params or TrapezoidParams()
+    k = float(time_stretch)
+    prm = TrapezoidParams(v_max=base.v_max / k, accel_time=base.accel_time * k)
+    if motion in ("tm1", "tm2"):
+        d = p1 - p0
+        segs = [_Segment(d, yaw if motion == "tm2" else 0.0, 0.0)]
+    else:
+        apex = 0.5 * (p0 + p1) + np.array([0.0, 0.0, lift])
+        segs = [_Segment(apex - p0, 0.0, 0.0), _Segment(p1 - apex, 0.0, 0.0)]
+    segs = [
+        _Segment(
+            s.dpos, s.dyaw, max(trapezoid_duration(float(np.linalg.norm(s.dpos)), prm), 4 * dt)
+        )
+        for s in segs
+    ]
+    return _segments_twists(segs, profile, prm, dt, hold)
+
+
+def random_trapezoid_motion(
+    rng: np.random.Generator, start: NDArray[np.float64], dt: float = CONTROL_DT
+) -> tuple[NDArray[np.float64], dict[str, object]]:
+    """An "automatic" motion: random task motion and goal, randomised trapezoid limits.
+
+    Returns:
+        twists [T, 6] and a dict describing the draw (for HDF5 attributes).
+    """
+    motion = str(rng.choice(MOTIONS))
+    goal = _random_point(rng, start, min_dist=0.2)
+    params = TrapezoidParams(
+        v_max=float(rng.uniform(0.15, 0.6)), accel_time=float(rng.uniform(0.15, 0.8))
+    )
+    yaw = float(rng.uniform(-math.pi / 2, math.pi / 2))
+    lift = float(rng.uniform(0.05, 0.15))
+    tw = reference_twists(
+        motion, "trapezoid", start, goal, params=params, yaw=yaw, lift=lift, dt=dt
+    )
+    info: dict[str, object] = {
+        "kind": "trapezoid",
+        "motion": motion,
+        "goal": goal,
+        "v_max": params.v_max,
+        "accel_time": params.accel_time,
+        "yaw": yaw,
+        "lift": lift,
+    }
+    return tw, info
+
+
+def random_smooth_motion(
+    rng: np.random.Generator, start: NDArray[np.float64], dt: float = CONTROL_DT
+) -> tuple[NDArray[np.float64], dict[str, object]]:
+    """A "kinaesthetic"-like motion: 2–4 minimum-jerk segments through random waypoints,
+    each with a random duration (fast and slow moves) and a random yaw change.
+
+    Returns:
+        twists [T, 6] and a dict describing the draw.
+    """
+    n_seg = int(rng.integers(2, 5))
+    segs = []
+    p = np.asarray(start, dtype=np.float64)
+    for _ in range(n_seg):
+        q = _random_point(rng, p, min_dist=0.08)
+        dist = float(np.linalg.norm(q - p))
+        speed = float(rng.uniform(0.1, 0.5))  # mean speed m/s
+        segs.append(_Segment(q - p, float(rng.uniform(-0.8, 0.8)), max(dist / speed, 0.3)))
+        p = q
+    tw = _segments_twists(segs, "quintic", TrapezoidParams(), dt, hold=0.5)
+    return tw, {"kind": "smooth", "segments": n_seg, "goal": p}
+
+
+def _random_point(
+    rng: np.random.Generator, frm: NDArray[np.float64], min_dist: float
+) -> NDArray[np.float64]:
+    lo = np.array([w[0] for w in WORKSPACE])
+    hi = np.array([w[1] for w in WORKSPACE])
+    for _ in range(100):
+        q = rng.uniform(lo, hi)
+        if np.linalg.norm(q - frm) >= min_dist:
+            return q
+    return rng.uniform(lo, hi)
