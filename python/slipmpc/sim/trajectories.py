@@ -46,6 +46,8 @@ POSE_SETS: dict[str, tuple[tuple[float, float, float], tuple[float, float, float
 V_MAX = 0.835  # m/s
 ACCEL_TIME = 0.4375  # s
 CONTROL_DT = 0.05  # s
+#: Largest wrist yaw rate of the random motions, rad/s.
+MAX_RANDOM_YAW_RATE = 1.5
 
 #: Workspace (TCP position, base frame, m) for random motions: (low, high) per axis.
 WORKSPACE: tuple[tuple[float, float], tuple[float, float], tuple[float, float]] = (
@@ -214,21 +216,30 @@ def random_trapezoid_motion(
 ) -> tuple[NDArray[np.float64], dict[str, object]]:
     """An "automatic" motion: random task motion and goal, randomised trapezoid limits.
 
+    Peak path speed ``v_max`` ~ U(0.3, 1.0) m/s and acceleration ~ U(0.5, 3.0) m/s²
+    (``accel_time = v_max / acceleration``), around the default 0.835 m/s, 1.9 m/s².
+
     Returns:
         twists [T, 6] and a dict describing the draw (for HDF5 attributes).
     """
     motion = str(rng.choice(MOTIONS))
     goal = _random_point(rng, start, min_dist=0.2)
-    params = TrapezoidParams(
-        v_max=float(rng.uniform(0.15, 0.6)), accel_time=float(rng.uniform(0.15, 0.8))
-    )
+    v_max = float(rng.uniform(0.3, 1.0))
+    acc = float(rng.uniform(0.5, 3.0))
+    params = TrapezoidParams(v_max=v_max, accel_time=v_max / acc)
     yaw = float(rng.uniform(-math.pi / 2, math.pi / 2))
     lift = float(rng.uniform(0.05, 0.15))
     tw = reference_twists(
         motion, "trapezoid", start, goal, params=params, yaw=yaw, lift=lift, dt=dt
     )
+    peak_w = float(np.max(np.abs(tw[:, 5])))
+    if peak_w > MAX_RANDOM_YAW_RATE:  # keep the wrist within a comfortable rate
+        yaw *= MAX_RANDOM_YAW_RATE / peak_w
+        tw = reference_twists(
+            motion, "trapezoid", start, goal, params=params, yaw=yaw, lift=lift, dt=dt
+        )
     info: dict[str, object] = {
-        "kind": "trapezoid",
+        "motion_kind": "trapezoid",
         "motion": motion,
         "goal": goal,
         "v_max": params.v_max,
@@ -255,10 +266,13 @@ def random_smooth_motion(
         q = _random_point(rng, p, min_dist=0.08)
         dist = float(np.linalg.norm(q - p))
         speed = float(rng.uniform(0.1, 0.5))  # mean speed m/s
-        segs.append(_Segment(q - p, float(rng.uniform(-0.8, 0.8)), max(dist / speed, 0.3)))
+        dyaw = float(rng.uniform(-0.8, 0.8))
+        # quintic peak rate = 1.875 × mean rate; respect the yaw-rate cap
+        dur = max(dist / speed, 0.3, 1.875 * abs(dyaw) / MAX_RANDOM_YAW_RATE)
+        segs.append(_Segment(q - p, dyaw, dur))
         p = q
     tw = _segments_twists(segs, "quintic", TrapezoidParams(), dt, hold=0.5)
-    return tw, {"kind": "smooth", "segments": n_seg, "goal": p}
+    return tw, {"motion_kind": "smooth", "motion": "random", "segments": n_seg, "goal": p}
 
 
 def _random_point(

@@ -1,0 +1,402 @@
+"""Open-loop data collection: randomised trials → one HDF5 file (layout: :mod:`.dataset`).
+
+Trials
+------
+Trial ``i`` of a collection with seed ``S`` handles object ``objects[i % len(objects)]``
+(equal numbers per object, as in the paper) and draws everything else from its own seed
+``SeedSequence([S, i])``: a start pose in the workspace (TCP x ∈ [0.3, 0.55] m,
+y ∈ [−0.35, 0.35] m, z ∈ [0.3, 0.4] m, wrist yaw ∈ [−π/4, π/4]), a constant grip force
+∈ [5, 9] N per finger (around the default 6 N), and a motion: with probability 0.6 an
+"automatic" trapezoid (random task motion TM-1/2/3 and goal, peak speed 0.3–1.0 m/s,
+acceleration 0.5–3 m/s²), otherwise a "kinaesthetic"-like smooth motion (2–4 random
+minimum-jerk segments at 0.1–0.5 m/s mean speed with yaw changes). A trial therefore
+depends only on ``(S, i, objects)``: the same seed gives the same file contents, whatever
+the number of workers or interruptions.
+
+Safety and resuming
+-------------------
+Each worker writes its finished trial to ``<out>.parts/trial_XXXXX.h5`` through a
+temporary file and an atomic rename, so a crash or Ctrl-C never leaves a half-written
+trial behind. When all trials exist they are merged into ``<out>.tmp``, which is renamed
+onto ``<out>`` (atomic), and the parts are removed. A rerun of the same command skips the
+trials already in the parts directory or in an existing ``<out>`` (a finished file can thus
+be extended with more trials); a rerun with a different seed or object list is refused.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import multiprocessing as mp
+import os
+import shutil
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from slipmpc.data.dataset import (
+    FORMAT_VERSION,
+    STEP_DATASETS,
+    TRIAL_PREFIX,
+    load,
+    slip_statistics,
+    trial_name,
+)
+from slipmpc.sim.env import SLIP_THRESHOLD_DEG, EnvConfig, SlipEnv
+from slipmpc.sim.objects import ObjectSpec
+from slipmpc.sim.trajectories import random_smooth_motion, random_trapezoid_motion
+
+START_BOX = ((0.3, 0.55), (-0.35, 0.35), (0.3, 0.4))  # m
+YAW_RANGE = (-math.pi / 4, math.pi / 4)  # rad
+GRIP_FORCE_RANGE = (5.0, 9.0)  # N per finger
+P_TRAPEZOID = 0.6
+
+
+class CollectError(ValueError):
+    """Invalid collection arguments, or an output that belongs to another collection."""
+
+
+@dataclass(frozen=True)
+class TrialPlan:
+    """What trial ``index`` does: its object and its own seed."""
+
+    index: int
+    object: ObjectSpec
+    seed: int
+
+
+@dataclass(frozen=True)
+class CollectResult:
+    """Outcome of :func:`collect`.
+
+    Attributes:
+        path: the HDF5 file.
+        n_trials: trials in the file.
+        n_new: trials simulated by this call (the rest were resumed).
+        wall_time: s spent in this call.
+        stats: :func:`~slipmpc.data.dataset.slip_statistics` of the whole file.
+    """
+
+    path: Path
+    n_trials: int
+    n_new: int
+    wall_time: float
+    stats: dict[str, dict[str, float]]
+
+
+def plan_trials(n: int, objects: Sequence[ObjectSpec], seed: int) -> list[TrialPlan]:
+    """The deterministic plan of ``n`` trials over ``objects`` for ``seed``."""
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise CollectError(f"trials must be a positive integer, got {n!r}")
+    if not objects:
+        raise CollectError("at least one object is needed")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise CollectError(f"seed must be a non-negative integer, got {seed!r}")
+    out = []
+    for i in range(n):
+        s = int(np.random.SeedSequence([seed, i]).generate_state(1, dtype=np.uint32)[0])
+        out.append(TrialPlan(i, objects[i % len(objects)], s))
+    return out
+
+
+def run_trial(env: SlipEnv, plan: TrialPlan) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """Simulate one planned trial.
+
+    Returns:
+        per-step arrays (see :mod:`slipmpc.data.dataset`) and the group attributes.
+    """
+    rng = np.random.default_rng(plan.seed)
+    for _attempt in range(20):
+        start = np.array([rng.uniform(*r) for r in START_BOX])
+        yaw0 = float(rng.uniform(*YAW_RANGE))
+        force = float(rng.uniform(*GRIP_FORCE_RANGE))
+        if rng.uniform() < P_TRAPEZOID:
+            twists, info = random_trapezoid_motion(rng, start, env.config.control_period)
+        else:
+            twists, info = random_smooth_motion(rng, start, env.config.control_period)
+        try:
+            obs = env.reset(
+                plan.object,
+                start=start,
+                grip_force=force,
+                seed=plan.seed,
+                reference=twists,
+                yaw=yaw0,
+            )
+        except RuntimeError:  # start pose unreachable: draw again (deterministically)
+            continue
+        break
+    else:  # pragma: no cover - the start box is well inside the workspace
+        raise RuntimeError(f"trial {plan.index}: no reachable start pose in 20 draws")
+    rows: dict[str, list[Any]] = {k: [] for k in STEP_DATASETS}
+    while True:
+        cmd = np.zeros(6) if obs.done else twists[obs.step]
+        rows["tactile"].append(obs.tactile)
+        rows["twist"].append(obs.twist)
+        rows["command"].append(cmd)
+        rows["hand_pose"].append(np.concatenate((obs.hand_pos, obs.hand_quat)))
+        rows["rotation_deg"].append(obs.rotation_deg)
+        rows["slip"].append(obs.slip)
+        rows["time"].append(obs.time)
+        rows["grip_force"].append(obs.grip_force)
+        if obs.done:
+            break
+        obs = env.step(cmd)
+    arrays = {
+        k: np.asarray(v, dtype=np.uint8 if k == "slip" else np.float32) for k, v in rows.items()
+    }
+    o = plan.object
+    attrs: dict[str, Any] = {
+        "object": o.name,
+        "object_size": np.asarray(o.size),
+        "object_mass": o.mass,
+        "object_com_offset": np.asarray(o.com_offset),
+        "object_friction": o.friction,
+        "index": plan.index,
+        "seed": plan.seed,
+        "start": start,
+        "yaw0": yaw0,
+        "gripper": "franka",
+        "grip_force": force,
+        "dropped": bool(obs.dropped),
+        "complete": True,
+    }
+    for k, v in info.items():
+        attrs[k] = np.asarray(v) if isinstance(v, np.ndarray) else v
+    return arrays, attrs
+
+
+def _write_trial(
+    path: Path, name: str, arrays: dict[str, np.ndarray], attrs: dict[str, Any]
+) -> None:
+    """Write one trial file atomically (temp file + rename)."""
+    import h5py
+
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    with h5py.File(tmp, "w") as f:
+        g = f.create_group(name)
+        for k, v in arrays.items():
+            g.create_dataset(k, data=v, compression="gzip", compression_opts=4, shuffle=True)
+        for k, v in attrs.items():
+            g.attrs[k] = v
+    os.replace(tmp, path)
+
+
+_WORKER_ENV: SlipEnv | None = None
+_WORKER_PARTS: Path | None = None
+
+
+def _init_worker(config: EnvConfig, parts: Path) -> None:
+    global _WORKER_ENV, _WORKER_PARTS  # one environment (model cache) per process
+    _WORKER_ENV = SlipEnv(config)
+    _WORKER_PARTS = parts
+
+
+def _work(plan: TrialPlan) -> int:
+    assert _WORKER_ENV is not None
+    assert _WORKER_PARTS is not None
+    arrays, attrs = run_trial(_WORKER_ENV, plan)
+    name = trial_name(plan.index)
+    _write_trial(_WORKER_PARTS / f"{name}.h5", name, arrays, attrs)
+    return plan.index
+
+
+def _manifest(objects: Sequence[ObjectSpec], seed: int, config: EnvConfig) -> dict[str, Any]:
+    return {
+        "format_version": FORMAT_VERSION,
+        "seed": seed,
+        "objects": [
+            {
+                "name": o.name,
+                "size": list(o.size),
+                "mass": o.mass,
+                "com_offset": list(o.com_offset),
+                "friction": o.friction,
+            }
+            for o in objects
+        ],
+        "control_period": config.control_period,
+        "timestep": config.timestep,
+    }
+
+
+def _file_attrs(manifest: dict[str, Any], n: int) -> dict[str, Any]:
+    import h5py
+    import mujoco
+
+    from slipmpc import __version__
+
+    return {
+        "format_version": FORMAT_VERSION,
+        "seed": manifest["seed"],
+        "n_trials": n,
+        "objects": [o["name"] for o in manifest["objects"]],
+        "objects_json": json.dumps(manifest["objects"]),
+        "control_period": manifest["control_period"],
+        "timestep": manifest["timestep"],
+        "slip_threshold_deg": SLIP_THRESHOLD_DEG,
+        "slipmpc_version": __version__,
+        "mujoco_version": mujoco.__version__,
+        "h5py_version": h5py.__version__,
+        "numpy_version": np.__version__,
+    }
+
+
+def _existing_manifest(out: Path) -> dict[str, Any] | None:
+    import h5py
+
+    if not out.exists():
+        return None
+    try:
+        with h5py.File(out, "r") as f:
+            return {
+                "format_version": int(f.attrs["format_version"]),
+                "seed": int(f.attrs["seed"]),
+                "objects": json.loads(f.attrs["objects_json"]),
+                "control_period": float(f.attrs["control_period"]),
+                "timestep": float(f.attrs["timestep"]),
+            }
+    except (OSError, KeyError) as exc:
+        raise CollectError(
+            f"{out} exists but is not a slipmpc data set ({exc}); choose another --out"
+        ) from exc
+
+
+def collect(
+    trials: int,
+    out: str | Path,
+    objects: Sequence[ObjectSpec],
+    seed: int = 0,
+    workers: int = 1,
+    config: EnvConfig | None = None,
+    progress: bool = True,
+) -> CollectResult:
+    """Run ``trials`` open-loop trials over ``objects`` and write them to ``out`` (HDF5).
+
+    Args:
+        trials: number of trials in the finished file (≥ 1).
+        out: output path; ``<out>.parts/`` holds finished trials until the merge.
+        objects: object specs, used in turn.
+        seed: collection seed (same seed → same contents).
+        workers: processes (≥ 1).
+        config: environment settings (rates, noise); part of the resume check.
+        progress: show a tqdm bar.
+
+    Raises:
+        CollectError: bad arguments, or ``out``/its parts belong to a different collection.
+        KeyboardInterrupt: re-raised after the pool is stopped; finished trials are kept.
+    """
+    import h5py
+
+    t0 = time.perf_counter()
+    cfg = config or EnvConfig()
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise CollectError(f"workers must be a positive integer, got {workers!r}")
+    objs = list(objects)
+    plans = plan_trials(trials, objs, seed)
+    out = Path(out)
+    if out.suffix.lower() not in (".h5", ".hdf5"):
+        raise CollectError(f"output must end in .h5 or .hdf5, got {str(out)!r}")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    parts = out.with_name(out.name + ".parts")
+    manifest = _manifest(objs, seed, cfg)
+
+    old = _existing_manifest(out)
+    if old is not None and old != manifest:
+        raise CollectError(
+            f"{out} was collected with different settings (seed/objects/rates): "
+            f"{old} != {manifest}; use another --out or delete it"
+        )
+    parts.mkdir(exist_ok=True)
+    mpath = parts / "manifest.json"
+    if mpath.exists():
+        if json.loads(mpath.read_text()) != json.loads(json.dumps(manifest)):
+            raise CollectError(
+                f"{parts} holds trials of a different collection (seed/objects/rates); "
+                "use another --out or delete it"
+            )
+    else:
+        tmp = mpath.with_suffix(".tmp")
+        tmp.write_text(json.dumps(manifest, indent=1))
+        os.replace(tmp, mpath)
+    for stale in parts.glob("*.tmp*"):  # leftovers of an interrupted write
+        stale.unlink()
+
+    done: set[int] = set()
+    if old is not None:
+        with h5py.File(out, "r") as f:
+            done |= {int(k[len(TRIAL_PREFIX) :]) for k in f if k.startswith(TRIAL_PREFIX)}
+    done |= {int(p.stem[len(TRIAL_PREFIX) :]) for p in parts.glob(f"{TRIAL_PREFIX}*.h5")}
+    pending = [p for p in plans if p.index not in done]
+
+    if pending:
+        bar = tqdm(
+            total=len(plans),
+            initial=len(plans) - len(pending),
+            desc="collect",
+            unit="trial",
+            disable=not progress,
+            smoothing=0.05,
+        )
+        try:
+            if workers == 1:
+                _init_worker(cfg, parts)
+                for p in pending:
+                    _work(p)
+                    bar.update()
+            else:
+                ctx = mp.get_context("fork")
+                with ctx.Pool(workers, initializer=_init_worker, initargs=(cfg, parts)) as pool:
+                    for _ in pool.imap_unordered(_work, pending, chunksize=1):
+                        bar.update()
+        finally:
+            bar.close()
+
+    _merge(out, parts, [p.index for p in plans], manifest)
+    trials_data = load(out)
+    return CollectResult(
+        path=out,
+        n_trials=len(trials_data),
+        n_new=len(pending),
+        wall_time=time.perf_counter() - t0,
+        stats=slip_statistics(trials_data),
+    )
+
+
+def _merge(out: Path, parts: Path, indices: Sequence[int], manifest: dict[str, Any]) -> None:
+    """Copy existing trials of ``out`` and the part files into ``<out>.tmp``, rename onto
+    ``out`` and remove the parts."""
+    import h5py
+
+    have_old = out.exists()
+    names_new = {p.stem for p in parts.glob(f"{TRIAL_PREFIX}*.h5")}
+    if have_old and not names_new:
+        with h5py.File(out, "r") as f:
+            n_old = sum(1 for k in f if k.startswith(TRIAL_PREFIX))
+        if n_old >= len(indices):
+            shutil.rmtree(parts, ignore_errors=True)
+            return
+    tmp = out.with_name(out.name + ".tmp")
+    with h5py.File(tmp, "w") as dst:
+        src_old = h5py.File(out, "r") if have_old else None
+        try:
+            names_old = set(src_old.keys()) if src_old is not None else set()
+            for name in sorted(names_old | names_new):
+                if name in names_new:
+                    with h5py.File(parts / f"{name}.h5", "r") as src:
+                        src.copy(src[name], dst, name)
+                elif src_old is not None:
+                    src_old.copy(src_old[name], dst, name)
+            n = sum(1 for k in dst if k.startswith(TRIAL_PREFIX))
+            for k, v in _file_attrs(manifest, n).items():
+                dst.attrs[k] = v
+        finally:
+            if src_old is not None:
+                src_old.close()
+    os.replace(tmp, out)
+    shutil.rmtree(parts, ignore_errors=True)

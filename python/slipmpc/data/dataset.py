@@ -1,0 +1,203 @@
+"""The HDF5 layout of a collected data set, and its reader.
+
+One file, one group per trial, named ``trial_00000`` … (index in the collection plan).
+Row ``t`` of every per-step dataset is the observation at control step ``t`` (step 0 =
+start of the motion, after the grasp), ``T = steps + 1`` rows, 20 Hz by default:
+
+============== ============ ======= ==========================================================
+dataset        shape        dtype   meaning (units)
+============== ============ ======= ==========================================================
+``tactile``    [T, 2, 48]   float32 both fingers' frames, N; per taxel (shear x, shear y,
+                                    normal z), see :mod:`slipmpc.sim.tactile`; finger 0 is
+                                    the one the models use
+``twist``      [T, 6]       float32 measured TCP twist (m/s, rad/s), base frame
+``command``    [T, 6]       float32 twist commanded *after* observing row t (reached at the
+                                    end of the next period); last row zeros
+``hand_pose``  [T, 7]       float32 TCP position (m) and quaternion (w, x, y, z), base frame
+``rotation_deg`` [T]        float32 in-hand rotation about the grip axis, degrees
+``slip``       [T]          uint8   1 when |rotation_deg| > 6°
+``time``       [T]          float32 s since the start of the motion
+``grip_force`` [T]          float32 applied grip force per finger, N
+============== ============ ======= ==========================================================
+
+Group attributes: ``object`` (name), ``object_size`` [3] m, ``object_mass`` kg,
+``object_com_offset`` [3] m, ``object_friction``, ``index``, ``seed`` (the trial's own
+seed), ``motion_kind`` (``trapezoid``/``smooth``), ``motion`` (tm1/tm2/tm3 or ``random``),
+``v_max``, ``accel_time`` (trapezoids), ``start`` [3], ``yaw0`` rad, ``gripper``,
+``grip_force`` N, ``dropped``, ``complete`` (always true in a finished file).
+
+File attributes: ``format_version``, ``seed``, ``n_trials``, ``objects`` (names),
+``control_period`` s, ``timestep`` s, ``slip_threshold_deg``, ``slipmpc_version``,
+``mujoco_version``, ``h5py_version``, ``numpy_version``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+FORMAT_VERSION = 1
+STEP_DATASETS: tuple[str, ...] = (
+    "tactile",
+    "twist",
+    "command",
+    "hand_pose",
+    "rotation_deg",
+    "slip",
+    "time",
+    "grip_force",
+)
+TRIAL_PREFIX = "trial_"
+
+
+class DatasetError(ValueError):
+    """A data set file is missing, unreadable or not in the expected layout."""
+
+
+def trial_name(index: int) -> str:
+    """Group name of trial ``index``."""
+    return f"{TRIAL_PREFIX}{index:05d}"
+
+
+@dataclass
+class TrialData:
+    """One trial read back from the file (arrays as stored; see the module docstring).
+
+    Attributes:
+        name: group name.
+        object: object name.
+        tactile: [T, 2, 48] N.
+        twist: [T, 6] measured twist.
+        command: [T, 6] commanded twist.
+        hand_pose: [T, 7] position (m) + quaternion (w, x, y, z).
+        rotation_deg: [T] degrees.
+        slip: [T] bool.
+        time: [T] s.
+        grip_force: [T] N.
+        attrs: all group attributes.
+    """
+
+    name: str
+    object: str
+    tactile: NDArray[np.float32]
+    twist: NDArray[np.float32]
+    command: NDArray[np.float32]
+    hand_pose: NDArray[np.float32]
+    rotation_deg: NDArray[np.float32]
+    slip: NDArray[np.bool_]
+    time: NDArray[np.float32]
+    grip_force: NDArray[np.float32]
+    attrs: dict[str, Any] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return int(self.rotation_deg.shape[0])
+
+    def finger(self, k: int = 0) -> NDArray[np.float32]:
+        """Frames of finger ``k`` only, [T, 48]."""
+        if k not in (0, 1):
+            raise DatasetError(f"finger must be 0 or 1, got {k!r}")
+        return self.tactile[:, k]
+
+
+def _attr(v: Any) -> Any:
+    if isinstance(v, bytes):
+        return v.decode()
+    if isinstance(v, np.generic):
+        return v.item()
+    return v
+
+
+def _open(path: str | Path) -> Any:
+    import h5py
+
+    p = Path(path)
+    if not p.is_file():
+        raise DatasetError(f"data set {str(p)!r} does not exist (run `slipmpc collect`)")
+    try:
+        return h5py.File(p, "r")
+    except OSError as exc:
+        raise DatasetError(f"{str(p)!r} is not a readable HDF5 file: {exc}") from exc
+
+
+def read_group(name: str, g: Any) -> TrialData:
+    """Read one trial group (raises :class:`DatasetError` if a dataset is missing or ragged)."""
+    missing = [k for k in STEP_DATASETS if k not in g]
+    if missing:
+        raise DatasetError(f"{name}: missing dataset(s) {missing}; expected {list(STEP_DATASETS)}")
+    arr = {k: np.asarray(g[k]) for k in STEP_DATASETS}
+    lengths = {k: v.shape[0] for k, v in arr.items()}
+    if len(set(lengths.values())) != 1:
+        raise DatasetError(f"{name}: datasets have different lengths {lengths}")
+    if arr["tactile"].shape[1:] != (2, 48):
+        raise DatasetError(f"{name}: tactile must be [T, 2, 48], got {arr['tactile'].shape}")
+    attrs = {k: _attr(v) for k, v in g.attrs.items()}
+    return TrialData(
+        name=name,
+        object=str(attrs.get("object", "")),
+        tactile=arr["tactile"],
+        twist=arr["twist"],
+        command=arr["command"],
+        hand_pose=arr["hand_pose"],
+        rotation_deg=arr["rotation_deg"],
+        slip=arr["slip"].astype(bool),
+        time=arr["time"],
+        grip_force=arr["grip_force"],
+        attrs=attrs,
+    )
+
+
+def iter_trials(path: str | Path, objects: Sequence[str] | None = None) -> Iterator[TrialData]:
+    """Yield the trials of a data set file in index order, optionally only of ``objects``.
+
+    Raises:
+        DatasetError: missing/unreadable file or malformed group.
+    """
+    want = None if objects is None else set(objects)
+    with _open(path) as f:
+        for name in sorted(k for k in f if k.startswith(TRIAL_PREFIX)):
+            g = f[name]
+            obj = _attr(g.attrs.get("object", ""))
+            if want is not None and obj not in want:
+                continue
+            yield read_group(name, g)
+
+
+def load(path: str | Path, objects: Sequence[str] | None = None) -> list[TrialData]:
+    """All trials of a data set file (see :func:`iter_trials`)."""
+    return list(iter_trials(path, objects))
+
+
+def file_attrs(path: str | Path) -> dict[str, Any]:
+    """File-level attributes (seed, rates, versions, …)."""
+    with _open(path) as f:
+        return {k: _attr(v) for k, v in f.attrs.items()}
+
+
+def slip_statistics(trials: Sequence[TrialData]) -> dict[str, dict[str, float]]:
+    """Per object and overall: trials, steps, share of slipping steps, share of trials with
+    any slip, share dropped, mean max |rotation| (degrees)."""
+    groups: dict[str, list[TrialData]] = {}
+    for t in trials:
+        groups.setdefault(t.object, []).append(t)
+    groups["ALL"] = list(trials)
+    out: dict[str, dict[str, float]] = {}
+    for name, ts in groups.items():
+        if not ts:
+            continue
+        steps = sum(len(t) for t in ts)
+        out[name] = {
+            "trials": len(ts),
+            "steps": steps,
+            "slip_step_share": float(sum(int(t.slip.sum()) for t in ts) / max(steps, 1)),
+            "slip_trial_share": float(np.mean([bool(t.slip.any()) for t in ts])),
+            "dropped_share": float(np.mean([bool(t.attrs.get("dropped", False)) for t in ts])),
+            "mean_max_rotation_deg": float(
+                np.mean([float(np.max(np.abs(t.rotation_deg))) for t in ts])
+            ),
+        }
+    return out
