@@ -24,37 +24,13 @@ from slipmpc.models.windows import TEST_OBJECTS, Trial, is_test_object
 
 
 def collect_tiny(path: Path) -> Path:
-    """Four short simulated trials (two of one training object, one other, one test object).
+    """Four short trials collected with ``slipmpc.data.collect``: two of a training object
+    (one goes to validation), two of a test object."""
+    from slipmpc.data import collect
+    from slipmpc.sim.objects import get_object
 
-    Written in the layout of the collected data set: one group per trial with ``tactile``
-    [T, 2, 48], ``twist`` [T, 6], ``command`` [T, 6], ``rotation_deg`` [T], ``slip`` [T] and
-    the object name in the ``object`` attribute.
-    """
-    import h5py
-
-    from slipmpc.sim.env import SlipEnv
-
-    env = SlipEnv()
-    plan = [
-        ("BreadSticks", "tm1", "trapezoid", 5.0),
-        ("BreadSticks", "tm3", "quintic", 8.0),
-        ("Grissini", "tm2", "cubic", 6.0),
-        ("Domino", "tm1", "trapezoid", 6.0),
-    ]
-    with h5py.File(path, "w") as f:
-        for i, (obj, motion, profile, force) in enumerate(plan):
-            obs = env.reset(object=obj, motion=motion, profile=profile, grip_force=force, seed=i)
-            rows = []
-            while True:
-                cmd = np.zeros(6) if obs.done else env.reference[obs.step]
-                rows.append((obs.tactile, obs.twist, cmd, obs.rotation_deg, obs.slip))
-                if obs.done:
-                    break
-                obs = env.step(cmd)
-            g = f.create_group(f"trial_{i:04d}")
-            g.attrs["object"] = obj
-            for j, key in enumerate(("tactile", "twist", "command", "rotation_deg", "slip")):
-                g[key] = np.asarray([r[j] for r in rows])
+    objects = [get_object("Grissini"), get_object("Domino")]
+    collect(4, path, objects, seed=1, workers=1, progress=False)
     return path
 
 

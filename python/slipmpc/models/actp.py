@@ -47,8 +47,11 @@ class ACTPConfig:
     fc1_out: int = 200
     context: int = CONTEXT
     horizon: int = HORIZON
+    residual: bool = False
+    """Predict the change of the frame (``f_i+1 = f_i + tanh(...)``, normalised units) instead
+    of the frame itself. Off by default (the public code predicts the frame)."""
 
-    def to_dict(self) -> dict[str, int]:
+    def to_dict(self) -> dict[str, int | bool]:
         return asdict(self)
 
 
@@ -128,7 +131,8 @@ class ACTP(nn.Module):
 
     def _head(self, o2: Tensor, prev: Tensor) -> Tensor:
         """[B, H] lstm2 output + [B, 48] previous frame → [B, 48] next frame."""
-        return torch.tanh(self.fc2(torch.tanh(self.fc1(torch.cat([o2, prev], dim=-1)))))
+        out = torch.tanh(self.fc2(torch.tanh(self.fc1(torch.cat([o2, prev], dim=-1)))))
+        return prev + out if self.config.residual else out
 
     def _zeros(self, like: Tensor) -> tuple[Tensor, Tensor]:
         # Built from the input's batch size so the ONNX graph keeps a dynamic batch axis.

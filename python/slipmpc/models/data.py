@@ -1,8 +1,7 @@
-"""Adapter from the collected HDF5 data set to :class:`~slipmpc.models.windows.Trial` arrays.
+"""Adapter from the collected HDF5 data set (:mod:`slipmpc.data`) to :class:`Trial` arrays.
 
-Provisional reader (used until :mod:`slipmpc.data` offers one): one group per trial holding
-per-step datasets; tactile frames of one finger (48 values) are taken from the dataset
-``tactile`` ([T, 2, 48] or [T, 96] for both fingers, or [T, 48]).
+The models use one finger's 48 values (finger 0), the measured twist as the robot state,
+the commanded twist as the action and the ``slip`` label (|in-hand rotation| > 6°).
 """
 
 from __future__ import annotations
@@ -11,99 +10,49 @@ import hashlib
 from collections.abc import Sequence
 from pathlib import Path
 
-import numpy as np
-
-from slipmpc import InputError
-
 from .runtime import ModelFileError
-from .windows import TACTILE_DIM, Trial
+from .windows import Trial
 
 FINGER = 0
 """The finger whose 48 values the models use (0 = left/+y pad)."""
-
-_ALIASES = {
-    "tactile": ("tactile", "tactile_frames", "frames"),
-    "robot": ("twist", "measured_twist", "robot_twist", "robot"),
-    "action": ("command", "commanded_twist", "action", "actions", "cmd_twist"),
-    "slip": ("slip", "slip_label", "labels"),
-    "rotation_deg": ("rotation_deg", "rotation"),
-}
-
-
-def _finger_frames(arr: np.ndarray, finger: int, where: str) -> np.ndarray:
-    a = np.asarray(arr, dtype=np.float32)
-    if a.ndim == 3 and a.shape[2] == TACTILE_DIM:
-        return a[:, finger]
-    if a.ndim == 2 and a.shape[1] == TACTILE_DIM:
-        return a
-    if a.ndim == 2 and a.shape[1] % TACTILE_DIM == 0:
-        return a[:, finger * TACTILE_DIM : (finger + 1) * TACTILE_DIM]
-    raise InputError(
-        f"{where}: tactile must be [T, 48], [T, fingers, 48] or [T, fingers·48], got "
-        f"{list(a.shape)}"
-    )
-
-
-def _pick(group: object, key: str, where: str, required: bool = True) -> np.ndarray | None:
-    for name in _ALIASES[key]:
-        if name in group:  # type: ignore[operator]
-            return np.asarray(group[name])  # type: ignore[index]
-    if required:
-        raise InputError(
-            f"{where}: no dataset for {key} (looked for {list(_ALIASES[key])}; found "
-            f"{sorted(group.keys())})"  # type: ignore[attr-defined]
-        )
-    return None
 
 
 def load_trials(
     paths: str | Path | Sequence[str | Path], finger: int = FINGER, limit: int | None = None
 ) -> list[Trial]:
-    """Read every trial of one or more HDF5 files (trial ids prefixed by the file stem when
-    several files are given).
+    """Read every trial of one or more data set files written by ``slipmpc collect``.
+
+    Trial ids are the group names (``trial_00000`` ...), prefixed by the file stem when
+    several files are given.
 
     Raises:
-        ModelFileError: a file is missing or not HDF5.
-        InputError: a group lacks a required dataset or has inconsistent shapes.
+        ModelFileError: a file is missing, not HDF5 or not in the data set layout.
     """
-    import h5py
+    from slipmpc.data.dataset import DatasetError, iter_trials
 
     if isinstance(paths, str | Path):
         paths = [paths]
     trials: list[Trial] = []
     for path in paths:
         p = Path(path)
-        if not p.is_file():
-            raise ModelFileError(f"data set {str(p)!r} does not exist (run `slipmpc collect`)")
         try:
-            f = h5py.File(p, "r")
-        except OSError as e:
-            raise ModelFileError(f"data set {str(p)!r} is not a readable HDF5 file: {e}") from e
-        with f:
-            for name in sorted(f.keys()):
-                g = f[name]
-                if not isinstance(g, h5py.Group):
-                    continue
-                where = f"{p.name}:{name}"
-                obj = g.attrs.get("object", g.attrs.get("object_name"))
-                if obj is None:
-                    raise InputError(f"{where}: group has no 'object' attribute")
-                if isinstance(obj, bytes):
-                    obj = obj.decode()
-                tid = name if len(paths) == 1 else f"{p.stem}/{name}"
+            for td in iter_trials(p):
+                tid = td.name if len(paths) == 1 else f"{p.stem}/{td.name}"
                 trials.append(
                     Trial(
                         trial_id=tid,
-                        object_name=str(obj),
-                        tactile=_finger_frames(_pick(g, "tactile", where), finger, where),
-                        robot=_pick(g, "robot", where),
-                        action=_pick(g, "action", where),
-                        slip=_pick(g, "slip", where),
-                        rotation_deg=_pick(g, "rotation_deg", where, required=False),
+                        object_name=td.object,
+                        tactile=td.finger(finger),
+                        robot=td.twist,
+                        action=td.command,
+                        slip=td.slip,
+                        rotation_deg=td.rotation_deg,
                     )
                 )
                 if limit is not None and len(trials) >= limit:
                     return trials
+        except DatasetError as e:
+            raise ModelFileError(str(e)) from e
     return trials
 
 

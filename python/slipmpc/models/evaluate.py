@@ -170,12 +170,21 @@ def evaluate_models(
         "objects": {},
         "pooled": {},
     }
+    res["skipped_objects"] = {}
     for name in sorted(groups, key=lambda n: (not is_test_object(n), n)):
+        if not make_windows(groups[name]).tactile_context.shape[0]:
+            res["skipped_objects"][name] = "no trial of >= 20 steps"
+            continue
         r = evaluate_group(actp, clf, groups[name], threshold)
         r["set"] = "test" if is_test_object(name) else ("train-val" if split else "train")
         res["objects"][name] = r
     for set_name in ("test", "train-val", "train"):
-        pool = [t for n, g in groups.items() for t in g if res["objects"][n]["set"] == set_name]
+        pool = [
+            t
+            for n, g in groups.items()
+            if n in res["objects"] and res["objects"][n]["set"] == set_name
+            for t in g
+        ]
         if pool:
             res["pooled"][set_name] = {
                 **evaluate_group(actp, clf, pool, threshold),

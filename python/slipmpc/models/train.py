@@ -65,6 +65,8 @@ class TrainConfig:
     threads: int = 1
     classifier_input: str = "pred"
     """Classifier training frames: ``pred`` (ACTP-predicted, paper), ``gt`` or ``both``."""
+    residual: bool = False
+    """ACTP predicts frame changes (see :class:`ACTPConfig`); off = the paper's model."""
     time_budget_s: float | None = None
     """Stop the ACTP phase early (after a finished epoch) once this much wall time passed."""
 
@@ -331,7 +333,7 @@ def train_models(
 
     # -- ACTP ------------------------------------------------------------------------------
     _seed_all(cfg.seed)
-    actp = ACTP(ACTPConfig(hidden=cfg.hidden, fc1_out=cfg.hidden))
+    actp = ACTP(ACTPConfig(hidden=cfg.hidden, fc1_out=cfg.hidden, residual=cfg.residual))
     actp.set_normalisation(norm)
     train_t = [
         torch.from_numpy(x)
@@ -456,6 +458,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--stride", type=int, default=d.stride, help="training window stride [1]")
     p.add_argument("--threads", type=int, default=d.threads, help="torch threads [1]")
     p.add_argument("--classifier-input", choices=["pred", "gt", "both"], default=d.classifier_input)
+    p.add_argument(
+        "--residual", action="store_true", help="ACTP predicts frame changes (not the paper's)"
+    )
     p.add_argument("--time-budget", type=float, default=None, help="ACTP wall-time budget, s")
     p.add_argument("--limit-trials", type=int, default=None, help="read only the first N trials")
     p.add_argument("--resume", action="store_true", help="continue an interrupted run")
@@ -486,6 +491,7 @@ def train_main(argv: Sequence[str] | None = None) -> int:
         stride=a.stride,
         threads=a.threads,
         classifier_input=a.classifier_input,
+        residual=a.residual,
         time_budget_s=a.time_budget,
     )
     trials = load_trials(a.data, limit=a.limit_trials)
