@@ -130,9 +130,11 @@ def run_trial(env: SlipEnv, plan: TrialPlan) -> tuple[dict[str, np.ndarray], dic
             )
         except RuntimeError:  # start pose unreachable: draw again (deterministically)
             continue
+        if obs.done:  # the grasp failed: draw again
+            continue
         break
     else:  # pragma: no cover - the start box is well inside the workspace
-        raise RuntimeError(f"trial {plan.index}: no reachable start pose in 20 draws")
+        raise RuntimeError(f"trial {plan.index}: no reachable start and grasp in 20 draws")
     rows: dict[str, list[Any]] = {k: [] for k in STEP_DATASETS}
     while True:
         cmd = np.zeros(6) if obs.done else twists[obs.step]

@@ -30,7 +30,14 @@ from slipmpc.sim.panda import (
     build_mjcf,
     solve_ik,
 )
-from slipmpc.sim.tactile import FINGERS, TAXELS, TactileConfig, TactileReader, taxel_name
+from slipmpc.sim.tactile import (
+    FINGERS,
+    TAXELS,
+    TactileConfig,
+    TactileReader,
+    split_frame,
+    taxel_name,
+)
 from slipmpc.sim.trajectories import DEFAULT_GOAL, DEFAULT_START, reference_twists
 
 #: Default constant grip force per finger (N) of the Franka-like gripper.
@@ -198,6 +205,7 @@ class SlipEnv:
         self._obj_qadr = int(m.jnt_qposadr[nid(mujoco.mjtObj.mjOBJ_JOINT, "object")])
         self._obj_dadr = int(m.jnt_dofadr[nid(mujoco.mjtObj.mjOBJ_JOINT, "object")])
         self._table = nid(mujoco.mjtObj.mjOBJ_GEOM, "table")
+        self._table_mocap = int(m.body_mocapid[nid(mujoco.mjtObj.mjOBJ_BODY, "table")])
         order = [nid(mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in _CTRL_LAYOUT]
         if order != list(range(len(_CTRL_LAYOUT))):
             raise RuntimeError(f"unexpected actuator order {order} in the generated model")
@@ -298,7 +306,8 @@ class SlipEnv:
         d.qpos[self._obj_qadr + 3 : self._obj_qadr + 7] = quat
         d.qvel[:] = 0.0
         d.qpos[self._finger_qadr] = 0.0
-        m.geom_pos[self._table] = [centre[0], centre[1], centre[2] - sz / 2.0 - 0.01]
+        # the table is a mocap body (a static world geom would not move with geom_pos)
+        d.mocap_pos[self._table_mocap] = [centre[0], centre[1], centre[2] - sz / 2.0 - 0.01]
         m.geom_contype[self._table] = 1
         m.geom_conaffinity[self._table] = 1
         mujoco.mj_forward(m, d)
@@ -325,9 +334,14 @@ class SlipEnv:
         self._t0 = d.time
         self._step = 0
         self._dropped = False
+        mujoco.mj_kinematics(m, d)
         r_h, r_o, p_h, p_o = self._poses()
         self._rel_rot0 = r_h.T @ r_o
         self._rel_pos0 = r_h.T @ (p_o - p_h)
+        # A grasp that failed (object not between the pads) ends the trial at once.
+        _, normal = split_frame(self._tactile.read_clean(d.sensordata, r_h))
+        if float(normal.sum(axis=1).min()) < 0.2 * self.gripper.force:
+            self._dropped = True
         return self._observe()
 
     # ------------------------------------------------------------------ stepping

@@ -165,8 +165,10 @@ def build_mjcf(obj: ObjectSpec, timestep: float = 0.002) -> str:
 <worldbody>
   <light pos="0 0 2" dir="0 0 -1"/>
   <geom name="floor" type="plane" size="2 2 0.1" contype="1" conaffinity="1" rgba="0.6 0.6 0.6 1"/>
-  <geom name="table" type="box" size="0.12 0.12 0.01" pos="0.4 -0.3 0.1" contype="1" conaffinity="1"
-        rgba="0.5 0.35 0.2 1"/>
+  <body name="table" mocap="true" pos="0.4 -0.3 0.1">
+    <geom name="table" type="box" size="0.12 0.12 0.01" contype="1" conaffinity="1"
+          rgba="0.5 0.35 0.2 1"/>
+  </body>
   <body name="link0" gravcomp="1">
   <geom class="visual" type="cylinder" size="0.06 0.05" pos="0 0 0.05"/>
   {arm}

@@ -1,0 +1,179 @@
+"""Data collection: HDF5 round trip, determinism, interruption and resume, bad input."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+import slipmpc.data.collect as collect_mod
+from slipmpc.data import CollectError, DatasetError, collect, load, plan_trials, slip_statistics
+from slipmpc.data.dataset import STEP_DATASETS, file_attrs, iter_trials
+from slipmpc.sim.objects import get_object
+
+OBJS = [get_object("Kleenex"), get_object("Cheezeit")]
+
+
+def _contents(path: Path) -> dict[str, dict[str, object]]:
+    out: dict[str, dict[str, object]] = {}
+    for t in load(path):
+        d: dict[str, object] = {k: getattr(t, k) for k in STEP_DATASETS}
+        d["attrs"] = t.attrs
+        out[t.name] = d
+    return out
+
+
+def _assert_same(a: dict, b: dict) -> None:
+    assert a.keys() == b.keys()
+    for name in a:
+        for k in STEP_DATASETS:
+            np.testing.assert_array_equal(a[name][k], b[name][k], err_msg=f"{name}/{k}")
+        ka, kb = a[name]["attrs"], b[name]["attrs"]
+        assert ka.keys() == kb.keys()
+        for k in ka:
+            np.testing.assert_array_equal(ka[k], kb[k])
+
+
+@pytest.fixture(scope="module")
+def reference_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("ref") / "ref.h5"
+    res = collect(4, out, OBJS, seed=11, workers=1, progress=False)
+    assert res.n_trials == 4
+    assert res.n_new == 4
+    return out
+
+
+def test_round_trip_layout_and_attributes(reference_file: Path) -> None:
+    trials = load(reference_file)
+    assert [t.name for t in trials] == [f"trial_{i:05d}" for i in range(4)]
+    assert [t.object for t in trials] == ["Kleenex", "Cheezeit", "Kleenex", "Cheezeit"]
+    for t in trials:
+        n = len(t)
+        assert n > 10
+        assert t.tactile.shape == (n, 2, 48)
+        assert t.tactile.dtype == np.float32
+        assert t.twist.shape == (n, 6)
+        assert t.command.shape == (n, 6)
+        assert t.hand_pose.shape == (n, 7)
+        assert t.slip.dtype == np.bool_
+        np.testing.assert_array_equal(t.slip, np.abs(t.rotation_deg) > 6.0)
+        np.testing.assert_array_equal(t.command[-1], 0.0)
+        assert np.all(np.diff(t.time) > 0)
+        np.testing.assert_allclose(np.linalg.norm(t.hand_pose[:, 3:], axis=1), 1.0, atol=1e-5)
+        assert t.attrs["complete"]
+        assert t.attrs["object_mass"] == get_object(t.object).mass
+        assert t.attrs["motion_kind"] in ("trapezoid", "smooth")
+        assert 5.0 <= t.attrs["grip_force"] <= 9.0
+        assert t.finger(0).shape == (n, 48)
+    fa = file_attrs(reference_file)
+    assert fa["seed"] == 11
+    assert fa["n_trials"] == 4
+    assert list(fa["objects"]) == ["Kleenex", "Cheezeit"]
+    assert fa["control_period"] == 0.05
+    assert "mujoco_version" in fa
+    assert "slipmpc_version" in fa
+    assert [t.object for t in iter_trials(reference_file, objects=["Cheezeit"])] == ["Cheezeit"] * 2
+    stats = slip_statistics(trials)
+    assert stats["ALL"]["trials"] == 4
+    assert 0.0 <= stats["ALL"]["slip_step_share"] <= 1.0
+    assert not (reference_file.parent / "ref.h5.parts").exists()
+
+
+def test_same_seed_same_contents_with_more_workers(reference_file: Path, tmp_path: Path) -> None:
+    again = tmp_path / "again.h5"
+    collect(4, again, OBJS, seed=11, workers=2, progress=False)
+    _assert_same(_contents(reference_file), _contents(again))
+    other = tmp_path / "other.h5"
+    collect(2, other, OBJS, seed=12, workers=1, progress=False)
+    a, b = load(reference_file)[0], load(other)[0]
+    assert a.tactile.shape != b.tactile.shape or not np.array_equal(a.tactile, b.tactile)
+
+
+def test_interrupted_collection_resumes_to_identical_contents(
+    reference_file: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    out = tmp_path / "resume.h5"
+    real_work = collect_mod._work
+    calls = {"n": 0}
+
+    def flaky(plan: collect_mod.TrialPlan) -> int:
+        if calls["n"] == 2:
+            raise KeyboardInterrupt
+        calls["n"] += 1
+        return real_work(plan)
+
+    monkeypatch.setattr(collect_mod, "_work", flaky)
+    with pytest.raises(KeyboardInterrupt):
+        collect(4, out, OBJS, seed=11, workers=1, progress=False)
+    parts = tmp_path / "resume.h5.parts"
+    assert not out.exists()
+    assert len(list(parts.glob("trial_*.h5"))) == 2
+    # a half-written part file from the crash is ignored and removed
+    (parts / "trial_00002.h5.tmp999").write_bytes(b"garbage")
+    monkeypatch.setattr(collect_mod, "_work", real_work)
+    res = collect(4, out, OBJS, seed=11, workers=1, progress=False)
+    assert res.n_new == 2
+    assert not parts.exists()
+    _assert_same(_contents(reference_file), _contents(out))
+    # a finished file is extended, not rewritten
+    res = collect(5, out, OBJS, seed=11, workers=1, progress=False)
+    assert res.n_new == 1
+    assert res.n_trials == 5
+    res = collect(5, out, OBJS, seed=11, workers=1, progress=False)
+    assert res.n_new == 0
+
+
+def test_resume_with_other_settings_is_refused(reference_file: Path) -> None:
+    with pytest.raises(CollectError, match="different settings"):
+        collect(4, reference_file, OBJS, seed=99, workers=1, progress=False)
+    with pytest.raises(CollectError, match="different settings"):
+        collect(4, reference_file, OBJS[:1], seed=11, workers=1, progress=False)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"trials": 0}, "trials must be a positive integer"),
+        ({"trials": 2.5}, "trials must be a positive integer"),
+        ({"seed": -3}, "seed must be a non-negative integer"),
+        ({"workers": 0}, "workers must be a positive integer"),
+        ({"objects": []}, "at least one object"),
+        ({"out": "data.csv"}, r"must end in \.h5"),
+    ],
+)
+def test_bad_collect_arguments(tmp_path: Path, kwargs: dict, message: str) -> None:
+    args: dict = {"trials": 1, "out": tmp_path / "x.h5", "objects": OBJS, "seed": 0, "workers": 1}
+    args.update(kwargs)
+    if isinstance(args["out"], str):
+        args["out"] = tmp_path / args["out"]
+    with pytest.raises(CollectError, match=message):
+        collect(**args, progress=False)
+
+
+def test_plan_is_balanced_and_deterministic() -> None:
+    p1 = plan_trials(9, OBJS, 5)
+    assert [p.object.name for p in p1].count("Kleenex") == 5
+    assert [p.seed for p in p1] == [p.seed for p in plan_trials(9, OBJS, 5)]
+    assert len({p.seed for p in p1}) == 9
+
+
+def test_reader_errors(tmp_path: Path) -> None:
+    with pytest.raises(DatasetError, match="does not exist"):
+        load(tmp_path / "missing.h5")
+    bad = tmp_path / "bad.h5"
+    bad.write_bytes(b"not hdf5")
+    with pytest.raises(DatasetError, match="not a readable HDF5"):
+        load(bad)
+    partial = tmp_path / "partial.h5"
+    with h5py.File(partial, "w") as f:
+        g = f.create_group("trial_00000")
+        g["tactile"] = np.zeros((3, 2, 48))
+    with pytest.raises(DatasetError, match="missing dataset"):
+        load(partial)
+    foreign = tmp_path / "foreign.h5"
+    with h5py.File(foreign, "w") as f:
+        f["x"] = 1
+    with pytest.raises(CollectError, match="not a slipmpc data set"):
+        collect(1, foreign, OBJS, seed=0, workers=1, progress=False)

@@ -1,0 +1,97 @@
+"""Object catalogue, user objects from TOML and selection strings."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from slipmpc.sim.objects import (
+    ALL_OBJECTS,
+    TEST_OBJECTS,
+    TRAIN_OBJECTS,
+    ObjectSpec,
+    ObjectSpecError,
+    get_object,
+    load_objects_toml,
+    resolve_objects,
+)
+
+
+def test_catalogue_has_the_papers_ten_train_and_three_test_objects() -> None:
+    assert len(TRAIN_OBJECTS) == 10
+    assert sorted(TEST_OBJECTS) == ["Carrs", "CupASoup", "Domino"]
+    assert not set(TRAIN_OBJECTS) & set(TEST_OBJECTS)
+    for o in ALL_OBJECTS.values():
+        assert 0.01 <= o.size[1] <= 0.075  # fits the gripper
+        assert 0.05 <= o.mass <= 1.0
+
+
+def test_names_are_forgiving_about_case_and_separators() -> None:
+    assert get_object("cup-a-soup") is TEST_OBJECTS["CupASoup"]
+    assert get_object("Ravita Thins").name == "RavitaThins"
+
+
+def test_unknown_name_lists_valid_names() -> None:
+    with pytest.raises(ObjectSpecError, match="unknown object 'Teapot'") as exc:
+        get_object("Teapot")
+    for name in ALL_OBJECTS:
+        assert name in str(exc.value)
+
+
+def test_resolve_sets_and_lists() -> None:
+    assert [o.name for o in resolve_objects("test")] == list(TEST_OBJECTS)
+    assert len(resolve_objects("all")) == 13
+    assert [o.name for o in resolve_objects("Rice, Domino")] == ["Rice", "Domino"]
+    assert len(resolve_objects("train,Rice")) == 10  # duplicates collapse
+    with pytest.raises(ObjectSpecError, match="empty object selection"):
+        resolve_objects(" , ")
+
+
+def test_toml_single_and_many(tmp_path: Path) -> None:
+    one = tmp_path / "one.toml"
+    one.write_text('name = "Tea"\nsize = [0.08, 0.05, 0.15]\nmass = 0.25\n')
+    (tea,) = load_objects_toml(one)
+    assert tea == ObjectSpec("Tea", (0.08, 0.05, 0.15), 0.25)
+    many = tmp_path / "many.toml"
+    many.write_text(
+        '[[object]]\nname = "A"\nsize = [0.08, 0.05, 0.15]\nmass = 0.2\n'
+        "com_offset = [0.0, 0.0, -0.02]\nfriction = 0.4\n"
+        '[[object]]\nname = "B"\nsize = [0.1, 0.04, 0.2]\nmass = 0.3\n'
+    )
+    objs = resolve_objects(f"Rice,{many}")
+    assert [o.name for o in objs] == ["Rice", "A", "B"]
+    assert objs[1].com_offset == (0.0, 0.0, -0.02)
+    assert objs[1].friction == 0.4
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ('name = "X"\nsize = [0.08, 0.05, 0.15]\nmass = 0.2\ncolour = "red"\n', "allowed keys"),
+        ('name = "X"\nsize = [0.08, 0.05, 0.15]\n', r"missing required key\(s\) \['mass'\]"),
+        ('name = "X"\nsize = [0.08, 0.05]\nmass = 0.2\n', "exactly 3 entries"),
+        ('name = "X"\nsize = [0.08, 0.12, 0.15]\nmass = 0.2\n', "fit the gripper"),
+        ('name = "X"\nsize = [0.08, 0.05, 0.15]\nmass = nan\n', "finite"),
+        ('name = "X"\nsize = [0.08, 0.05, 0.15]\nmass = "heavy"\n', "must be a number"),
+        ('name = "X"\nsize = [0.08, 0.05, 0.15]\nmass = 0.2\nfriction = 5.0\n', "friction"),
+        (
+            'name = "X"\nsize = [0.08, 0.05, 0.15]\nmass = 0.2\ncom_offset = [0, 0, 0.2]\n',
+            "inside the box",
+        ),
+        ("name = \n", "not valid TOML"),
+        ('[[object]]\nname = "A"\nsize = [0.08, 0.05, 0.15]\nmass = 0.2\n[x]\n', "no other"),
+    ],
+)
+def test_bad_toml_specs_are_rejected_with_a_clear_message(
+    tmp_path: Path, text: str, message: str
+) -> None:
+    p = tmp_path / "bad.toml"
+    p.write_text(text)
+    with pytest.raises(ObjectSpecError, match=message):
+        load_objects_toml(p)
+
+
+def test_missing_toml_file_is_an_error(tmp_path: Path) -> None:
+    with pytest.raises(FileNotFoundError):
+        resolve_objects(str(tmp_path / "nope.toml"))

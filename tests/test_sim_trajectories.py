@@ -1,0 +1,123 @@
+"""Velocity profiles and task motions."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from slipmpc.sim.trajectories import (
+    DEFAULT_GOAL,
+    DEFAULT_START,
+    MOTIONS,
+    NOVEL_GOAL,
+    NOVEL_START,
+    PROFILES,
+    TrajectoryError,
+    TrapezoidParams,
+    random_smooth_motion,
+    random_trapezoid_motion,
+    reference_twists,
+)
+
+DT = 0.05
+
+
+def executed_displacement(tw: np.ndarray) -> np.ndarray:
+    """Integral of the linearly ramped command (the environment's interpolation)."""
+    prev = np.vstack((np.zeros((1, 6)), tw[:-1]))
+    return ((prev + tw) / 2.0 * DT).sum(axis=0)
+
+
+@pytest.mark.parametrize("profile", PROFILES)
+@pytest.mark.parametrize(
+    ("start", "goal"), [(DEFAULT_START, DEFAULT_GOAL), (NOVEL_START, NOVEL_GOAL)]
+)
+def test_tm1_reaches_the_goal(profile: str, start: tuple, goal: tuple) -> None:
+    tw = reference_twists("tm1", profile, start, goal)
+    assert tw.shape[1] == 6
+    disp = executed_displacement(tw)
+    np.testing.assert_allclose(disp[:3], np.subtract(goal, start), atol=2e-3)
+    assert np.all(tw[:, 3:] == 0.0)
+    np.testing.assert_array_equal(tw[-10:], 0.0)  # hold at the end
+
+
+def test_default_trapezoid_matches_the_public_code() -> None:
+    tw = reference_twists("tm1", "trapezoid")
+    vx = np.abs(tw[:, 0])
+    assert vx.max() == pytest.approx(0.4, abs=1e-3)  # 0.4 m/s peak in x
+    rise = np.argmax(vx >= vx.max() - 1e-9) + 1  # samples to reach the peak
+    assert rise * DT == pytest.approx(0.4375, abs=DT)
+
+
+def test_tm2_turns_the_wrist_by_a_quarter_turn_and_tm3_goes_up_then_down() -> None:
+    tw2 = reference_twists("tm2", "quintic")
+    assert executed_displacement(tw2)[5] == pytest.approx(math.pi / 2, abs=1e-2)
+    tw3 = reference_twists("tm3", "cubic", lift=0.15)
+    z = np.cumsum(tw3[:, 2]) * DT
+    assert z.max() == pytest.approx(0.15, abs=1e-2)
+    assert executed_displacement(tw3)[2] == pytest.approx(0.0, abs=2e-3)
+    assert np.any(tw3[:, 2] > 0)
+    assert np.any(tw3[:, 2] < 0)
+
+
+@pytest.mark.parametrize("profile", PROFILES)
+def test_time_stretch_slows_everything_down(profile: str) -> None:
+    a = reference_twists("tm1", profile, hold=0.0)
+    b = reference_twists("tm1", profile, time_stretch=1.5, hold=0.0)
+    assert len(b) == pytest.approx(1.5 * len(a), abs=2)
+    assert np.abs(b).max() == pytest.approx(np.abs(a).max() / 1.5, rel=0.03)
+    acc_a = np.abs(np.diff(a[:, :3], axis=0)).max()
+    acc_b = np.abs(np.diff(b[:, :3], axis=0)).max()
+    assert acc_b < acc_a / 1.5**2 * 1.2
+
+
+def test_profiles_have_the_same_duration_and_different_shapes() -> None:
+    rows = {p: reference_twists("tm1", p, hold=0.0) for p in PROFILES}
+    lengths = {len(v) for v in rows.values()}
+    assert len(lengths) == 1
+    assert not np.allclose(rows["cubic"], rows["quintic"])
+
+
+def test_random_motions_are_seeded_and_bounded() -> None:
+    start = np.array([0.45, 0.0, 0.35])
+    for gen in (random_trapezoid_motion, random_smooth_motion):
+        a, _ = gen(np.random.default_rng(3), start)
+        b, _ = gen(np.random.default_rng(3), start)
+        np.testing.assert_array_equal(a, b)
+        for s in range(20):
+            tw, info = gen(np.random.default_rng(s), start)
+            assert np.linalg.norm(tw[:, :3], axis=1).max() <= 1.2
+            assert np.abs(tw[:, 5]).max() <= 1.5 + 1e-9
+            assert info["motion_kind"] in ("trapezoid", "smooth")
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"motion": "tm4"}, r"unknown motion 'tm4'; valid motions: \['tm1', 'tm2', 'tm3'\]"),
+        ({"profile": "sine"}, r"valid profiles: \['trapezoid', 'cubic', 'quintic'\]"),
+        ({"start": (0.1, 0.2)}, r"start must have shape \(3,\)"),
+        ({"goal": (0.1, float("nan"), 0.3)}, "goal must be finite"),
+        ({"goal": "far"}, "goal must"),
+        ({"time_stretch": 0.0}, "time_stretch"),
+        ({"time_stretch": float("inf")}, "time_stretch"),
+    ],
+)
+def test_bad_arguments_are_rejected(kwargs: dict, message: str) -> None:
+    with pytest.raises(TrajectoryError, match=message):
+        reference_twists(**kwargs)
+
+
+def test_bad_trapezoid_params() -> None:
+    with pytest.raises(TrajectoryError, match="v_max"):
+        TrapezoidParams(v_max=-1.0)
+
+
+def test_all_motion_profile_pairs_build() -> None:
+    for m in MOTIONS:
+        for p in PROFILES:
+            tw = reference_twists(m, p)
+            assert np.all(np.isfinite(tw))
+            assert np.linalg.norm(tw[:, :3], axis=1).max() < 1.7
