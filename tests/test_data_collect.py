@@ -2,17 +2,19 @@
 
 from __future__ import annotations
 
+import importlib
 from pathlib import Path
 
 import h5py
 import numpy as np
 import pytest
 
-import slipmpc.data.collect as collect_mod
 from slipmpc.data import CollectError, DatasetError, collect, load, plan_trials, slip_statistics
 from slipmpc.data.dataset import STEP_DATASETS, file_attrs, iter_trials
 from slipmpc.sim.objects import get_object
 
+# the module (the package re-exports a function of the same name)
+collect_mod = importlib.import_module("slipmpc.data.collect")
 OBJS = [get_object("Kleenex"), get_object("Cheezeit")]
 
 
