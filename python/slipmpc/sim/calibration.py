@@ -47,6 +47,13 @@ class Condition:
     time_stretch: float = 1.0
 
 
+#: Conditions shown in the figure (object, motion, profile).
+FIGURE_EXAMPLES: tuple[tuple[str, str, str], ...] = (
+    ("Cheezeit", "tm1", "trapezoid"),
+    ("Domino", "tm2", "quintic"),
+    ("BreadSticks", "tm3", "quintic"),
+)
+
 _ENV: SlipEnv | None = None
 
 
@@ -153,8 +160,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes")
     ap.add_argument("--objects", default=",".join(ALL_OBJECTS), help="comma-separated names")
     ap.add_argument("--no-figure", action="store_true", help="only the table")
+    ap.add_argument("--figure-only", action="store_true", help="only the figure")
     args = ap.parse_args(argv)
     objects = [o.strip() for o in args.objects.split(",") if o.strip()]
+    if args.figure_only:
+        print(f"figure: {make_figure(args.out, FIGURE_EXAMPLES)}")
+        return 0
     table: dict[str, object] = {}
     for label, (force, k) in VARIANTS.items():
         res = evaluate(grid(objects, force, k), args.workers, desc=label)
@@ -171,10 +182,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "slip_calibration.json").write_text(json.dumps(table, indent=1))
     if not args.no_figure:
-        path = make_figure(
-            args.out,
-            [("Domino", "tm1", "trapezoid"), ("Rice", "tm3", "cubic"), ("Carrs", "tm2", "quintic")],
-        )
+        path = make_figure(args.out, FIGURE_EXAMPLES)
         print(f"figure: {path}")
     return 0
 

@@ -186,6 +186,9 @@ class SlipEnv:
         self.gripper: Gripper | None = None
         self._step = 0
         self._dropped = False
+        self._t0 = 0.0
+        self._rel_rot0 = np.eye(3)  # object-in-hand orientation at the start of the motion
+        self._rel_pos0 = np.zeros(3)  # object-in-hand position (m) at the start of the motion
 
     # ------------------------------------------------------------------ setup
     def _load(self, obj: ObjectSpec) -> None:
@@ -416,15 +419,10 @@ class SlipEnv:
         mujoco.mj_comPos(m, d)
         mujoco.mj_comVel(m, d)
         r_h, r_o, p_h, p_o = self._poses()
-        rel = (r_h.T @ r_o) @ self._rel_rot0.T if self._step >= 0 else np.eye(3)
-        rot_deg = (
-            math.degrees(math.atan2(rel[0, 2], rel[2, 2])) if hasattr(self, "_rel_rot0") else 0.0
-        )
-        disp = (
-            float(np.linalg.norm(r_h.T @ (p_o - p_h) - self._rel_pos0))
-            if hasattr(self, "_rel_pos0")
-            else 0.0
-        )
+        # object rotation since the start of the motion, in hand axes; angle about hand y
+        rel = (r_h.T @ r_o) @ self._rel_rot0.T
+        rot_deg = math.degrees(math.atan2(rel[0, 2], rel[2, 2]))
+        disp = float(np.linalg.norm(r_h.T @ (p_o - p_h) - self._rel_pos0))
         tilt = math.degrees(math.acos(max(-1.0, min(1.0, (np.trace(rel) - 1.0) / 2.0))))
         if disp > self.config.drop_distance or tilt > 60.0:
             self._dropped = True
