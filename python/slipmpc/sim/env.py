@@ -146,7 +146,8 @@ def hand_rotation(yaw: float) -> NDArray[np.float64]:
     c, s = math.cos(yaw), math.sin(yaw)
     rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
     r0 = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
-    return rz @ r0
+    out: NDArray[np.float64] = rz @ r0
+    return out
 
 
 def _check_twist(twist: object) -> NDArray[np.float64]:

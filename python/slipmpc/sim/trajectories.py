@@ -124,8 +124,9 @@ def normalised_speed(
         return np.zeros_like(tt)
     acc = params.v_max / params.accel_time
     ta = min(params.accel_time, duration / 2.0)
-    v = np.minimum.reduce([acc * tt, np.full_like(tt, acc * ta), acc * (duration - tt)])
-    return np.maximum(v, 0.0) / distance
+    v = np.minimum(np.minimum(acc * tt, acc * ta), acc * (duration - tt))
+    out: NDArray[np.float64] = np.maximum(v, 0.0) / distance
+    return out
 
 
 @dataclass(frozen=True)
@@ -142,7 +143,7 @@ def _segments_twists(
     for seg in segments:
         dist = float(np.linalg.norm(seg.dpos))
         n = max(1, math.ceil(seg.duration / dt - 1e-9))
-        t = (np.arange(n) + 1.0) * dt
+        t = (np.arange(n, dtype=np.float64) + 1.0) * dt
         sdot = normalised_speed(profile, t, seg.duration, dist, params)
         tw = np.zeros((n, 6))
         tw[:, :3] = sdot[:, None] * seg.dpos[None, :]
