@@ -37,6 +37,20 @@ pub enum SlipMpcError {
         /// The element type (or Python type) that came.
         got: String,
     },
+    /// A model file is missing, unreadable, or does not honour the I/O contract.
+    #[error("model {path}: {reason}")]
+    Model {
+        /// The file.
+        path: String,
+        /// What is wrong and what is expected.
+        reason: String,
+    },
+    /// ONNX Runtime could not be loaded or failed while running.
+    #[error("ONNX Runtime: {reason}")]
+    Runtime {
+        /// What failed.
+        reason: String,
+    },
     /// A parameter was outside its allowed range.
     #[error("{name}: {allowed}, got {got}")]
     InvalidParameter {
@@ -89,7 +103,7 @@ pub fn ensure_finite<T: crate::Real>(what: &str, values: &[T]) -> Result<()> {
 
 /// Fails with [`SlipMpcError::Shape`] unless `len` is a multiple of `row` (a buffer of rows).
 pub fn ensure_rows(what: &str, len: usize, row: usize) -> Result<usize> {
-    if row == 0 || len % row != 0 {
+    if row == 0 || !len.is_multiple_of(row) {
         return Err(SlipMpcError::shape(
             what,
             format!("a multiple of {row} values ([..., {row}])"),

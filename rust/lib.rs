@@ -15,8 +15,11 @@
 #![cfg_attr(test, allow(clippy::float_cmp))]
 
 pub mod basis;
+pub mod controller;
 pub mod error;
+pub mod inference;
 pub mod modulation;
+pub mod optimiser;
 pub mod projection;
 pub mod real;
 pub mod spherical;
@@ -26,8 +29,10 @@ pub mod trig;
 mod python;
 
 pub use basis::GaussianBasis;
+pub use controller::{ProactiveController, StepResult};
 pub use error::{Result, SlipMpcError};
 pub use modulation::{Modulator, modulate};
+pub use optimiser::{Optimiser, OptimiserConfig, SlipEvaluator, Solution};
 pub use projection::{AccelerationBounds, project_acceleration};
 pub use real::Real;
 pub use spherical::{

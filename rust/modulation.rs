@@ -297,7 +297,7 @@ impl<T: Real> Modulator<T> {
 
     fn check_weights(&self, len: usize, count: usize) -> Result<()> {
         let wl = self.weights_len();
-        if len % wl != 0 || len / wl != count {
+        if !len.is_multiple_of(wl) || len / wl != count {
             let expected = if count == 1 {
                 format_shape(&[self.n_basis, TWIST_DIM])
             } else {
@@ -332,7 +332,7 @@ pub fn modulate<T: Real>(reference: &[T], weights: &[T], basis: &GaussianBasis) 
     ensure_finite("weights", weights)?;
     let modulator = Modulator::new(basis, reference)?;
     let wl = modulator.weights_len();
-    if weights.len() % wl != 0 {
+    if !weights.len().is_multiple_of(wl) {
         return Err(SlipMpcError::shape(
             "weights",
             format!(

@@ -80,7 +80,7 @@ impl<T: Real> AccelerationBounds<T> {
         observed: &[T; 6],
     ) -> Result<usize> {
         let tl = horizon * TWIST_DIM;
-        if horizon == 0 || trajectories.len() % tl != 0 {
+        if horizon == 0 || !trajectories.len().is_multiple_of(tl) {
             return Err(SlipMpcError::shape(
                 "trajectories",
                 format!("[N, {horizon}, 6]"),

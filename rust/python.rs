@@ -10,12 +10,17 @@ use numpy::{
     PyArray1, PyArrayDescrMethods, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArray,
     PyUntypedArrayMethods,
 };
-use pyo3::exceptions::{PyException, PyValueError};
+use pyo3::exceptions::{PyException, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::sync::PyOnceLock;
 use pyo3::types::{PyDict, PyTuple, PyType};
 
+use std::path::PathBuf;
+
+use crate::controller::{ProactiveController, StepResult};
 use crate::error::format_shape;
+use crate::inference::{CONTEXT, ContractSlipModel, SplitSlipModel, TACTILE_DIM, load_runtime};
+use crate::optimiser::OptimiserConfig;
 use crate::{
     AccelerationBounds, GaussianBasis, Modulator, Real, SlipMpcError, TWIST_DIM, spherical,
 };
@@ -32,6 +37,8 @@ struct Exceptions {
     dtype: Py<PyType>,
     non_finite: Py<PyType>,
     parameter: Py<PyType>,
+    model_file: Py<PyType>,
+    runtime: Py<PyType>,
 }
 
 static EXCEPTIONS: PyOnceLock<Exceptions> = PyOnceLock::new();
@@ -60,7 +67,17 @@ fn exceptions(py: Python<'_>) -> PyResult<&Exceptions> {
         )?;
         let sub =
             |name: &str, doc: &str| make(name, PyTuple::new(py, [input.bind(py).clone()])?, doc);
+        let runtime = make(
+            "OnnxRuntimeError",
+            PyTuple::new(py, [base.bind(py).clone(), py.get_type::<PyRuntimeError>()])?,
+            "ONNX Runtime could not be loaded (missing or too old library) or failed to run.",
+        )?;
         Ok(Exceptions {
+            model_file: sub(
+                "ModelFileError",
+                "A model file is missing, malformed or does not honour the I/O contract.",
+            )?,
+            runtime,
             shape: sub("ShapeError", "An array had the wrong shape.")?,
             dtype: sub(
                 "DTypeError",
@@ -88,6 +105,8 @@ fn exception_for(py: Python<'_>, error: &SlipMpcError) -> PyErr {
         SlipMpcError::NonFinite { .. } => &classes.non_finite,
         SlipMpcError::DType { .. } => &classes.dtype,
         SlipMpcError::InvalidParameter { .. } => &classes.parameter,
+        SlipMpcError::Model { .. } => &classes.model_file,
+        SlipMpcError::Runtime { .. } => &classes.runtime,
     };
     PyErr::from_type(class.bind(py).clone(), error.to_string())
 }
@@ -507,6 +526,301 @@ fn project_acceleration<'py>(
 }
 
 // ---------------------------------------------------------------------------------------------
+// Controller
+
+/// Keys accepted in the controller config, for error messages.
+const CONFIG_KEYS: [&str; 17] = [
+    "samples",
+    "iterations",
+    "elites",
+    "shrink",
+    "keep_elites",
+    "noise_colour",
+    "initial_std",
+    "min_std_fraction",
+    "momentum",
+    "threshold",
+    "lower",
+    "upper",
+    "warm_start",
+    "seed",
+    "n_basis",
+    "horizon",
+    "width",
+];
+
+fn six(name: &str, value: &Bound<'_, PyAny>) -> PyResult<[f64; 6]> {
+    if let Ok(v) = value.extract::<f64>() {
+        return Ok([v; 6]);
+    }
+    let input = FloatInput::extract(name, value)?;
+    if input.shape != [TWIST_DIM] {
+        return Err(SlipMpcError::shape(name, "a number or [6]", input.shape_text()).into());
+    }
+    let v = input.into_f64();
+    let mut out = [0.0; 6];
+    out.copy_from_slice(&v);
+    Ok(out)
+}
+
+fn parse_config(config: Option<&Bound<'_, PyDict>>) -> PyResult<(OptimiserConfig, GaussianBasis)> {
+    let mut c = OptimiserConfig::default();
+    let (mut n_basis, mut horizon, mut width) = (3_i64, 10_i64, 0.015_f64);
+    let Some(config) = config else {
+        return Ok((c, GaussianBasis::default()));
+    };
+    for (key, value) in config.iter() {
+        let key: String = key.extract()?;
+        let count = |v: &Bound<'_, PyAny>| -> PyResult<usize> {
+            let n: i64 = v.extract()?;
+            Ok(positive_count(&key, n)?)
+        };
+        match key.as_str() {
+            "samples" => c.samples = count(&value)?,
+            "iterations" => c.iterations = count(&value)?,
+            "elites" => c.elites = count(&value)?,
+            "shrink" => c.shrink = value.extract()?,
+            "keep_elites" => c.keep_elites = value.extract()?,
+            "noise_colour" => c.noise_colour = value.extract()?,
+            "initial_std" => c.initial_std = six("initial_std", &value)?,
+            "min_std_fraction" => c.min_std_fraction = value.extract()?,
+            "momentum" => c.momentum = value.extract()?,
+            "threshold" => c.threshold = value.extract()?,
+            "lower" => c.lower = six("lower", &value)?,
+            "upper" => c.upper = six("upper", &value)?,
+            "warm_start" => c.warm_start = value.extract()?,
+            "seed" => c.seed = value.extract()?,
+            "n_basis" => n_basis = value.extract()?,
+            "horizon" => horizon = value.extract()?,
+            "width" => width = value.extract()?,
+            _ => {
+                return Err(SlipMpcError::parameter(
+                    "config",
+                    format!(
+                        "unknown key {key:?}; valid keys: {}",
+                        CONFIG_KEYS.join(", ")
+                    ),
+                    key.clone(),
+                )
+                .into());
+            }
+        }
+    }
+    c.validate()?;
+    let basis = GaussianBasis::new(
+        positive_count("n_basis", n_basis)?,
+        positive_count("horizon", horizon)?,
+        width,
+    )?;
+    Ok((c, basis))
+}
+
+enum AnyController {
+    Split(ProactiveController<SplitSlipModel>),
+    Contract(ProactiveController<ContractSlipModel>),
+}
+
+/// The compiled controller (use `slipmpc.ProactiveController`, which finds the models and the
+/// ONNX Runtime library).
+#[pyclass(name = "ControllerCore", module = "slipmpc._core")]
+struct PyControllerCore {
+    inner: AnyController,
+    horizon: usize,
+    config: OptimiserConfig,
+    basis: GaussianBasis,
+}
+
+fn f32_input(what: &str, obj: &Bound<'_, PyAny>, shape: &[usize]) -> PyResult<Vec<f32>> {
+    let input = FloatInput::extract(what, obj)?;
+    if input.shape != shape {
+        return Err(SlipMpcError::shape(what, format_shape(shape), input.shape_text()).into());
+    }
+    Ok(input.into_f32())
+}
+
+#[pymethods]
+impl PyControllerCore {
+    /// `mode` "split": `model_a` = actp_encode.onnx, `model_b` = actp_rollout_slip.onnx;
+    /// "contract": `model_a` = actp.onnx, `model_b` = slip_classifier.onnx.
+    #[new]
+    #[pyo3(signature = (runtime_library, mode, model_a, model_b, threads = 1, config = None))]
+    fn new(
+        py: Python<'_>,
+        runtime_library: PathBuf,
+        mode: &str,
+        model_a: PathBuf,
+        model_b: PathBuf,
+        threads: i64,
+        config: Option<&Bound<'_, PyDict>>,
+    ) -> PyResult<Self> {
+        let (config, basis) = parse_config(config)?;
+        let threads = usize::try_from(threads)
+            .ok()
+            .filter(|t| (1..=64).contains(t))
+            .ok_or_else(|| SlipMpcError::parameter("threads", "must be in 1..=64", threads))?;
+        let horizon = basis.horizon();
+        let (c2, b2) = (config.clone(), basis.clone());
+        let mode = mode.to_owned();
+        let inner = py.detach(move || -> Result<AnyController, SlipMpcError> {
+            let env = load_runtime(&runtime_library)?;
+            match mode.as_str() {
+                "split" => Ok(AnyController::Split(ProactiveController::new(
+                    SplitSlipModel::load(env, &model_a, &model_b, horizon, threads)?,
+                    &b2,
+                    c2,
+                )?)),
+                "contract" => Ok(AnyController::Contract(ProactiveController::new(
+                    ContractSlipModel::load(env, &model_a, &model_b, horizon, threads)?,
+                    &b2,
+                    c2,
+                )?)),
+                other => Err(SlipMpcError::parameter(
+                    "mode",
+                    "must be \"split\" or \"contract\"",
+                    other,
+                )),
+            }
+        })?;
+        Ok(Self {
+            inner,
+            horizon,
+            config,
+            basis,
+        })
+    }
+
+    /// One control step; see `slipmpc.ProactiveController.step`.
+    fn step(
+        &mut self,
+        py: Python<'_>,
+        tactile_context: &Bound<'_, PyAny>,
+        robot_context: &Bound<'_, PyAny>,
+        reference: &Bound<'_, PyAny>,
+        observed: &Bound<'_, PyAny>,
+    ) -> PyResult<PyStepResult> {
+        let tactile = f32_input("tactile_context", tactile_context, &[CONTEXT, TACTILE_DIM])?;
+        let robot = f32_input("robot_context", robot_context, &[CONTEXT, TWIST_DIM])?;
+        let reference = f32_input("reference", reference, &[self.horizon, TWIST_DIM])?;
+        let observed = f32_input("observed", observed, &[TWIST_DIM])?;
+        let inner = &mut self.inner;
+        let result = py.detach(move || match inner {
+            AnyController::Split(c) => c.step(&tactile, &robot, &reference, &observed),
+            AnyController::Contract(c) => c.step(&tactile, &robot, &reference, &observed),
+        })?;
+        Ok(PyStepResult {
+            inner: result,
+            horizon: self.horizon,
+        })
+    }
+
+    /// Clears the warm start and re-seeds the sampler.
+    fn reset(&mut self) {
+        match &mut self.inner {
+            AnyController::Split(c) => c.reset(),
+            AnyController::Contract(c) => c.reset(),
+        }
+    }
+
+    /// "split" or "contract".
+    #[getter]
+    fn mode(&self) -> &'static str {
+        match self.inner {
+            AnyController::Split(_) => "split",
+            AnyController::Contract(_) => "contract",
+        }
+    }
+
+    /// The settings in force, as a dict (the keys `config` accepts).
+    #[getter]
+    fn config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let c = &self.config;
+        let d = PyDict::new(py);
+        d.set_item("samples", c.samples)?;
+        d.set_item("iterations", c.iterations)?;
+        d.set_item("elites", c.elites)?;
+        d.set_item("shrink", c.shrink)?;
+        d.set_item("keep_elites", c.keep_elites)?;
+        d.set_item("noise_colour", c.noise_colour)?;
+        d.set_item("initial_std", c.initial_std.to_vec())?;
+        d.set_item("min_std_fraction", c.min_std_fraction)?;
+        d.set_item("momentum", c.momentum)?;
+        d.set_item("threshold", c.threshold)?;
+        d.set_item("lower", c.lower.to_vec())?;
+        d.set_item("upper", c.upper.to_vec())?;
+        d.set_item("warm_start", c.warm_start)?;
+        d.set_item("seed", c.seed)?;
+        d.set_item("n_basis", self.basis.n_basis())?;
+        d.set_item("horizon", self.basis.horizon())?;
+        d.set_item("width", self.basis.width())?;
+        Ok(d)
+    }
+}
+
+/// What one control step decided.
+#[pyclass(name = "StepResult", module = "slipmpc", frozen)]
+struct PyStepResult {
+    inner: StepResult,
+    horizon: usize,
+}
+
+#[pymethods]
+impl PyStepResult {
+    /// The twist to command now, float32 [6] (m/s, rad/s).
+    #[getter]
+    fn command<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        to_numpy(py, self.inner.command.to_vec(), &[TWIST_DIM])
+    }
+    /// The planned (executed) twists over the horizon, float32 [horizon, 6].
+    #[getter]
+    fn plan<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        to_numpy(py, self.inner.plan.clone(), &[self.horizon, TWIST_DIM])
+    }
+    /// Predicted slip probability of the plan per horizon step, float32 [horizon].
+    #[getter]
+    fn slip_prob<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        to_numpy(py, self.inner.slip_prob.clone(), &[self.horizon])
+    }
+    /// ‖ζ‖² of the plan, the objective at the last iteration (0 on the fast path).
+    #[getter]
+    fn rov(&self) -> f64 {
+        self.inner.rov
+    }
+    /// Optimiser iterations run (0 on the fast path).
+    #[getter]
+    fn iterations(&self) -> usize {
+        self.inner.iterations
+    }
+    /// Candidate plans evaluated, the reference included.
+    #[getter]
+    fn evaluations(&self) -> usize {
+        self.inner.evaluations
+    }
+    /// Whether the plan is predicted slip-free at every horizon step.
+    #[getter]
+    fn feasible(&self) -> bool {
+        self.inner.feasible
+    }
+    /// Whether the optimiser ran (False: the reference was predicted slip-free).
+    #[getter]
+    fn optimised(&self) -> bool {
+        self.inner.optimised
+    }
+    /// Wall time of the step in Rust, ms.
+    #[getter]
+    fn elapsed_ms(&self) -> f64 {
+        self.inner.elapsed_ms
+    }
+    fn __repr__(&self) -> String {
+        let r = &self.inner;
+        format!(
+            "StepResult(command={:?}, feasible={}, optimised={}, rov={:.4}, iterations={}, \
+             evaluations={}, elapsed_ms={:.3})",
+            r.command, r.feasible, r.optimised, r.rov, r.iterations, r.evaluations, r.elapsed_ms
+        )
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
 // Module
 
 #[pymodule]
@@ -520,7 +834,11 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("DTypeError", classes.dtype.bind(py))?;
     m.add("NonFiniteError", classes.non_finite.bind(py))?;
     m.add("ParameterError", classes.parameter.bind(py))?;
+    m.add("ModelFileError", classes.model_file.bind(py))?;
+    m.add("OnnxRuntimeError", classes.runtime.bind(py))?;
     m.add_class::<PyGaussianBasis>()?;
+    m.add_class::<PyControllerCore>()?;
+    m.add_class::<PyStepResult>()?;
     m.add_function(wrap_pyfunction!(twist_to_spherical, m)?)?;
     m.add_function(wrap_pyfunction!(spherical_to_twist, m)?)?;
     m.add_function(wrap_pyfunction!(modulate, m)?)?;

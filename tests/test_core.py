@@ -164,7 +164,13 @@ def test_modulate_matches_numpy(reference: np.ndarray, weights: np.ndarray) -> N
     b = GaussianBasis()
     out = slipmpc.modulate(reference, weights, b)
     assert out.shape == (10, 6)
-    np.testing.assert_allclose(out, np_modulate(reference, weights, b.matrix), atol=1e-10)
+    expected = np_modulate(reference, weights, b.matrix)
+    # arccos(z/ρ) (eq. 8, as the numpy reference computes it) loses half the digits near the
+    # poles, where the core uses the equivalent atan2 form: compare tightly away from them.
+    np.testing.assert_allclose(out, expected, atol=1e-7)
+    s = np_to_spherical(reference)
+    away = np.all(np.abs(np.cos(s[:, [2, 5]])) < 0.999, axis=1)
+    np.testing.assert_allclose(out[away], expected[away], atol=1e-10)
 
 
 @given(twists((10, 6)), st.integers(0, 5))

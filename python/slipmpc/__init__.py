@@ -6,7 +6,8 @@ The compiled core (:mod:`slipmpc._core`, Rust) provides the trajectory mathemati
   ``(V_x, V_y, V_z, W_x, W_y, W_z)`` ↔ ``(ρ_v, θ_v, φ_v, ρ_w, θ_w, φ_w)`` (paper eq. 8, 11);
 * :class:`GaussianBasis`: the column-normalised Gaussian basis Φ [n_basis, horizon];
 * :func:`modulate`: reference twists + basis weights → executed twists;
-* :func:`project_acceleration`: projection onto per-step acceleration bounds (paper eq. 10).
+* :func:`project_acceleration`: projection onto per-step acceleration bounds (paper eq. 10);
+* :class:`ProactiveController`: the receding-horizon controller (iCEM around ONNX Runtime).
 
 Input faults raise subclasses of :class:`InputError`, which is both a :class:`SlipMpcError`
 and a :class:`ValueError`.
@@ -16,25 +17,33 @@ from slipmpc._core import (
     DTypeError,
     GaussianBasis,
     InputError,
+    ModelFileError,
     NonFiniteError,
+    OnnxRuntimeError,
     ParameterError,
     ShapeError,
     SlipMpcError,
+    StepResult,
     __version__,
     modulate,
     project_acceleration,
     spherical_to_twist,
     twist_to_spherical,
 )
+from slipmpc.control import ProactiveController
 
 __all__ = [
     "DTypeError",
     "GaussianBasis",
     "InputError",
+    "ModelFileError",
     "NonFiniteError",
+    "OnnxRuntimeError",
     "ParameterError",
+    "ProactiveController",
     "ShapeError",
     "SlipMpcError",
+    "StepResult",
     "__version__",
     "modulate",
     "project_acceleration",

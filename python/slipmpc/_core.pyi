@@ -11,13 +11,17 @@ _FloatArray: TypeAlias = npt.NDArray[np.float32] | npt.NDArray[np.float64]
 _ArrayLike: TypeAlias = _FloatArray | float | Any
 
 __all__ = [
+    "ControllerCore",
     "DTypeError",
     "GaussianBasis",
     "InputError",
+    "ModelFileError",
     "NonFiniteError",
+    "OnnxRuntimeError",
     "ParameterError",
     "ShapeError",
     "SlipMpcError",
+    "StepResult",
     "__version__",
     "modulate",
     "project_acceleration",
@@ -44,6 +48,13 @@ class NonFiniteError(InputError):
 
 class ParameterError(InputError):
     """A parameter was outside its allowed range."""
+
+@final
+class ModelFileError(InputError):
+    """A model file is missing, malformed or does not honour the I/O contract."""
+
+class OnnxRuntimeError(SlipMpcError, RuntimeError):
+    """ONNX Runtime could not be loaded (missing or too old library) or failed to run."""
 
 @final
 class GaussianBasis:
@@ -91,3 +102,56 @@ def project_acceleration(
     """Clamp each step's twist change into [lb, ub] (scalars or [6], lb < 0 < ub), the first
     step measured from the observed twist [6]. trajectory [horizon, 6] or [N, horizon, 6];
     returns the same shape. Idempotent."""
+
+@final
+class StepResult:
+    """What one control step decided."""
+
+    @property
+    def command(self) -> npt.NDArray[np.float32]:
+        """The twist to command now, [6] (m/s, rad/s)."""
+    @property
+    def plan(self) -> npt.NDArray[np.float32]:
+        """The planned (executed) twists over the horizon, [horizon, 6]."""
+    @property
+    def slip_prob(self) -> npt.NDArray[np.float32]:
+        """Predicted slip probability of the plan per horizon step, [horizon]."""
+    @property
+    def rov(self) -> float:
+        """‖ζ‖² of the plan, the objective at the last iteration (0 on the fast path)."""
+    @property
+    def iterations(self) -> int: ...
+    @property
+    def evaluations(self) -> int: ...
+    @property
+    def feasible(self) -> bool: ...
+    @property
+    def optimised(self) -> bool: ...
+    @property
+    def elapsed_ms(self) -> float: ...
+
+@final
+class ControllerCore:
+    """The compiled controller; use ``slipmpc.ProactiveController``."""
+
+    def __new__(
+        cls,
+        runtime_library: str,
+        mode: str,
+        model_a: str,
+        model_b: str,
+        threads: int = 1,
+        config: dict[str, Any] | None = None,
+    ) -> ControllerCore: ...
+    def step(
+        self,
+        tactile_context: _ArrayLike,
+        robot_context: _ArrayLike,
+        reference: _ArrayLike,
+        observed: _ArrayLike,
+    ) -> StepResult: ...
+    def reset(self) -> None: ...
+    @property
+    def mode(self) -> str: ...
+    @property
+    def config(self) -> dict[str, Any]: ...

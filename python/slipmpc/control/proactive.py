@@ -1,0 +1,145 @@
+"""Proactive slip control by trajectory modulation: the Python face of the Rust controller."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy.typing as npt
+
+from slipmpc._core import ControllerCore, ModelFileError, StepResult
+
+from .runtime_library import onnxruntime_library
+
+SPLIT_FILES = ("actp_encode{suffix}.onnx", "actp_rollout_slip{suffix}.onnx")
+"""The context encoder and the rollout + classifier graph (fast: context encoded once)."""
+CONTRACT_FILES = ("actp{suffix}.onnx", "slip_classifier{suffix}.onnx")
+"""The DESIGN.md §4 contract graphs (used when the split graphs are absent)."""
+VARIANTS = ("", "small")
+
+
+def default_models_dir() -> Path:
+    """Where the shipped models are: inside the installed package, else the checkout's onnx/."""
+    package = Path(__file__).resolve().parent.parent
+    for candidate in (package / "onnx", package.parent.parent / "onnx"):
+        if candidate.is_dir():
+            return candidate
+    raise ModelFileError(
+        f"no shipped models found (looked in {package / 'onnx'} and "
+        f"{package.parent.parent / 'onnx'}); pass models_dir= a directory written by "
+        "`slipmpc export`"
+    )
+
+
+def model_files(models_dir: str | Path, variant: str = "") -> tuple[str, Path, Path]:
+    """``(mode, first, second)`` for a models directory: the split graphs if present, else the
+    contract graphs.
+
+    Raises:
+        ModelFileError: neither set is complete; the message lists what is there.
+    """
+    if variant not in VARIANTS:
+        raise ModelFileError(f"unknown model variant {variant!r}; valid variants: {VARIANTS}")
+    root = Path(models_dir)
+    if not root.is_dir():
+        raise ModelFileError(f"models directory {str(root)!r} does not exist")
+    suffix = f"_{variant}" if variant else ""
+    for mode, names in (("split", SPLIT_FILES), ("contract", CONTRACT_FILES)):
+        paths = [root / n.format(suffix=suffix) for n in names]
+        if all(p.is_file() for p in paths):
+            return mode, paths[0], paths[1]
+    present = sorted(p.name for p in root.glob("*.onnx"))
+    wanted = [n.format(suffix=suffix) for n in SPLIT_FILES + CONTRACT_FILES]
+    raise ModelFileError(
+        f"{str(root)!r} holds neither {wanted[:2]} nor {wanted[2:]} (found: {present or 'none'})"
+    )
+
+
+class ProactiveController:
+    """Receding-horizon proactive slip controller (Rust core, ONNX Runtime inference).
+
+    At each control step the forward model predicts slip over the horizon for the reference
+    twists; if any step is predicted to slip, a feasibility-first iCEM search bends the
+    reference (Gaussian-basis residuals in spherical coordinates, projected onto the
+    acceleration bounds) by the least amount for which no slip is predicted.
+
+    Create it with :meth:`from_pretrained`.
+    """
+
+    def __init__(self, core: ControllerCore, models: tuple[Path, Path]) -> None:
+        self._core = core
+        self.models = models
+        """The two model files in use."""
+
+    @classmethod
+    def from_pretrained(
+        cls,
+        models_dir: str | Path | None = None,
+        threads: int = 1,
+        variant: str = "",
+        **config: Any,
+    ) -> ProactiveController:
+        """Load the shipped models (``models_dir=None``) or those of ``models_dir``.
+
+        Args:
+            models_dir: directory with ``actp_encode.onnx`` + ``actp_rollout_slip.onnx``
+                (preferred) or ``actp.onnx`` + ``slip_classifier.onnx``.
+            threads: ONNX Runtime intra-op threads (1 leaves a core to the simulation).
+            variant: ``""`` (paper-size models) or ``"small"`` (``*_small.onnx``).
+            **config: optimiser settings, see :attr:`config` for the keys and defaults
+                (``samples``, ``iterations``, ``elites``, ``threshold``, ``lower``/``upper``
+                per-step twist change bounds, ``seed``, ...).
+
+        Raises:
+            ModelFileError: models missing or not honouring the I/O contract.
+            OnnxRuntimeError: the onnxruntime library is missing or too old.
+            ParameterError: an unknown or out-of-range config key.
+        """
+        root = default_models_dir() if models_dir is None else Path(models_dir)
+        mode, first, second = model_files(root, variant)
+        core = ControllerCore(
+            str(onnxruntime_library()), mode, str(first), str(second), threads, config
+        )
+        return cls(core, (first, second))
+
+    @property
+    def mode(self) -> str:
+        """``"split"`` (context encoded once per step) or ``"contract"``."""
+        return self._core.mode
+
+    @property
+    def config(self) -> dict[str, Any]:
+        """The optimiser settings in force."""
+        return dict(self._core.config)
+
+    def step(
+        self,
+        tactile_context: npt.ArrayLike,
+        robot_context: npt.ArrayLike,
+        reference: npt.ArrayLike,
+        observed: npt.ArrayLike,
+    ) -> StepResult:
+        """One control step (releases the GIL while it runs).
+
+        Args:
+            tactile_context: [10, 48] last tactile frames, oldest first (sensor units).
+            robot_context: [10, 6] measured hand twists at those frames (m/s, rad/s).
+            reference: [horizon, 6] reference twists from now on.
+            observed: [6] the current measured hand twist.
+
+        Returns:
+            A :class:`StepResult` with ``command`` [6], ``plan`` [horizon, 6], ``slip_prob``
+            [horizon], ``rov``, ``iterations``, ``evaluations``, ``feasible``, ``optimised``
+            and ``elapsed_ms``.
+        """
+        return self._core.step(tactile_context, robot_context, reference, observed)
+
+    def reset(self) -> None:
+        """Forget the warm start and re-seed the sampler (between trials)."""
+        self._core.reset()
+
+    def __repr__(self) -> str:
+        return f"ProactiveController(mode={self.mode!r}, models={[p.name for p in self.models]})"
+
+
+__all__ = ["ProactiveController", "StepResult", "default_models_dir", "model_files"]

@@ -1,0 +1,257 @@
+//! The receding-horizon proactive controller: one call per control step.
+//!
+//! Each step: set the observed context on the forward model; evaluate the reference (projected
+//! onto the acceleration bounds) at batch 1; if no slip is predicted over the horizon, execute
+//! it unmodified (the fast path, as in the paper); otherwise optimise the basis weights
+//! ([`crate::optimiser`]) and execute the first twist of the best plan.
+
+use std::time::Instant;
+
+use crate::TWIST_DIM;
+use crate::basis::GaussianBasis;
+use crate::error::{Result, SlipMpcError, ensure_finite, format_shape};
+use crate::inference::ContextualSlipModel;
+use crate::optimiser::{Optimiser, OptimiserConfig};
+
+/// What one control step decided.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepResult {
+    /// The twist to command now, `[6]` (m/s, rad/s): the plan's first step.
+    pub command: [f32; 6],
+    /// The executed plan over the horizon, `[c][6]`.
+    pub plan: Vec<f32>,
+    /// Its predicted slip probability per step, `[c]`.
+    pub slip_prob: Vec<f32>,
+    /// `‖ζ‖²` of the plan (ROV; 0 on the fast path).
+    pub rov: f64,
+    /// Optimiser iterations (0 on the fast path).
+    pub iterations: usize,
+    /// Candidates evaluated, the fast path's reference included.
+    pub evaluations: usize,
+    /// Whether the plan is predicted slip-free at every step.
+    pub feasible: bool,
+    /// Whether the optimiser ran (false: the reference was predicted slip-free).
+    pub optimised: bool,
+    /// Wall time of the step, ms.
+    pub elapsed_ms: f64,
+}
+
+/// Proactive trajectory modulation around a forward model `M`.
+#[derive(Debug)]
+pub struct ProactiveController<M: ContextualSlipModel> {
+    model: M,
+    optimiser: Optimiser,
+    horizon: usize,
+    slip: Vec<f32>,
+}
+
+impl<M: ContextualSlipModel> ProactiveController<M> {
+    /// A controller over `model` with `basis` and optimiser `config`.
+    pub fn new(model: M, basis: &GaussianBasis, config: OptimiserConfig) -> Result<Self> {
+        if basis.horizon() != model.horizon() {
+            return Err(SlipMpcError::parameter(
+                "horizon",
+                format!(
+                    "must equal the forward model's horizon ({})",
+                    model.horizon()
+                ),
+                basis.horizon(),
+            ));
+        }
+        Ok(Self {
+            optimiser: Optimiser::new(basis, config)?,
+            horizon: basis.horizon(),
+            slip: vec![0.0; basis.horizon()],
+            model,
+        })
+    }
+
+    /// The optimiser settings.
+    pub fn config(&self) -> &OptimiserConfig {
+        self.optimiser.config()
+    }
+
+    /// The forward model.
+    pub fn model_mut(&mut self) -> &mut M {
+        &mut self.model
+    }
+
+    /// Clears the warm start and re-seeds the sampler (call between trials).
+    pub fn reset(&mut self) {
+        self.optimiser.reset();
+    }
+
+    /// One control step.
+    ///
+    /// * `tactile_context`: `[10][48]` last observed tactile frames (sensor units), oldest
+    ///   first;
+    /// * `robot_context`: `[10][6]` measured hand twists at those frames (m/s, rad/s);
+    /// * `reference`: `[c][6]` reference twists from now over the horizon;
+    /// * `observed`: `[6]` the hand's current measured twist (the acceleration bounds are
+    ///   measured from it).
+    pub fn step(
+        &mut self,
+        tactile_context: &[f32],
+        robot_context: &[f32],
+        reference: &[f32],
+        observed: &[f32],
+    ) -> Result<StepResult> {
+        let start = Instant::now();
+        let c = self.horizon;
+        if reference.len() != c * TWIST_DIM {
+            return Err(SlipMpcError::shape(
+                "reference",
+                format_shape(&[c, TWIST_DIM]),
+                format!("{} values", reference.len()),
+            ));
+        }
+        ensure_finite("reference", reference)?;
+        let observed: [f32; 6] = observed.try_into().map_err(|_| {
+            SlipMpcError::shape(
+                "observed",
+                format_shape(&[TWIST_DIM]),
+                format!("{} values", observed.len()),
+            )
+        })?;
+        ensure_finite("observed", &observed)?;
+        self.model.set_context(tactile_context, robot_context)?;
+        let plan = self.optimiser.projected_reference(reference, &observed)?;
+        self.model.evaluate(&plan, 1, &mut self.slip)?;
+        let threshold = self.optimiser.config().threshold;
+        if self.slip.iter().all(|&p| f64::from(p) < threshold) {
+            // The next optimisation, if any, starts from the reference again.
+            self.optimiser.clear_warm_start();
+            return Ok(StepResult {
+                command: first_twist(&plan),
+                slip_prob: self.slip.clone(),
+                plan,
+                rov: 0.0,
+                iterations: 0,
+                evaluations: 1,
+                feasible: true,
+                optimised: false,
+                elapsed_ms: elapsed_ms(start),
+            });
+        }
+        let solution = self
+            .optimiser
+            .optimise(&mut self.model, reference, &observed)?;
+        Ok(StepResult {
+            command: first_twist(&solution.plan),
+            plan: solution.plan,
+            slip_prob: solution.slip_prob,
+            rov: solution.objective,
+            iterations: solution.iterations,
+            evaluations: solution.evaluations + 1,
+            feasible: solution.feasible,
+            optimised: true,
+            elapsed_ms: elapsed_ms(start),
+        })
+    }
+}
+
+fn first_twist(plan: &[f32]) -> [f32; 6] {
+    let mut out = [0.0; 6];
+    out.copy_from_slice(&plan[..TWIST_DIM]);
+    out
+}
+
+fn elapsed_ms(start: Instant) -> f64 {
+    start.elapsed().as_secs_f64() * 1e3
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::inference::check_context;
+    use crate::optimiser::SlipEvaluator;
+
+    /// Slip when the plan's speed exceeds a limit that the context sets (its first value),
+    /// so that the controller's use of the context is visible.
+    struct ContextSpeedLimit {
+        limit: f32,
+    }
+
+    impl SlipEvaluator for ContextSpeedLimit {
+        fn evaluate(&mut self, plans: &[f32], count: usize, slip: &mut [f32]) -> Result<()> {
+            for (i, row) in plans.chunks_exact(6).enumerate().take(count * 10) {
+                let speed = row[..3].iter().map(|v| v * v).sum::<f32>().sqrt();
+                slip[i] = if speed > self.limit { 0.8 } else { 0.2 };
+            }
+            Ok(())
+        }
+    }
+
+    impl ContextualSlipModel for ContextSpeedLimit {
+        fn set_context(&mut self, tactile: &[f32], robot: &[f32]) -> Result<()> {
+            check_context(tactile, robot)?;
+            self.limit = tactile[0];
+            Ok(())
+        }
+        fn horizon(&self) -> usize {
+            10
+        }
+    }
+
+    fn reference(speed: f32) -> Vec<f32> {
+        (0..10)
+            .flat_map(|_| [speed, 0.0, 0.0, 0.0, 0.0, 0.0])
+            .collect()
+    }
+
+    #[test]
+    fn fast_path_then_optimisation() -> Result<()> {
+        let basis = GaussianBasis::default();
+        let mut ctl = ProactiveController::new(
+            ContextSpeedLimit { limit: 0.0 },
+            &basis,
+            OptimiserConfig::default(),
+        )?;
+        let mut tactile = vec![1.0_f32; 480];
+        let robot = vec![0.0_f32; 60];
+        let observed = [0.3, 0.0, 0.0, 0.0, 0.0, 0.0];
+        let fast = ctl.step(&tactile, &robot, &reference(0.3), &observed)?;
+        assert!(!fast.optimised && fast.feasible && fast.iterations == 0);
+        assert_eq!(fast.plan, reference(0.3));
+        assert_eq!(fast.command, [0.3, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        tactile[0] = 0.27; // reachable: the first step may slow by 0.05 m/s
+        let slow = ctl.step(&tactile, &robot, &reference(0.3), &observed)?;
+        assert!(slow.optimised && slow.feasible, "{slow:?}");
+        assert!(slow.command[0] <= 0.27 && slow.rov > 0.0);
+        assert_eq!(slow.evaluations, 1 + 64 + 43 + 28);
+        Ok(())
+    }
+
+    #[test]
+    fn rejects_bad_inputs() -> Result<()> {
+        let basis = GaussianBasis::default();
+        let mut ctl = ProactiveController::new(
+            ContextSpeedLimit { limit: 1.0 },
+            &basis,
+            OptimiserConfig::default(),
+        )?;
+        let t = vec![1.0_f32; 480];
+        let r = vec![0.0_f32; 60];
+        let obs = [0.0_f32; 6];
+        assert!(ctl.step(&t[..479], &r, &reference(0.1), &obs).is_err());
+        assert!(ctl.step(&t, &r[..54], &reference(0.1), &obs).is_err());
+        assert!(ctl.step(&t, &r, &reference(0.1)[..54], &obs).is_err());
+        assert!(ctl.step(&t, &r, &reference(0.1), &obs[..5]).is_err());
+        let mut nan = t.clone();
+        nan[3] = f32::NAN;
+        assert!(matches!(
+            ctl.step(&nan, &r, &reference(0.1), &obs),
+            Err(SlipMpcError::NonFinite { index: 3, .. })
+        ));
+        let wrong_horizon = GaussianBasis::new(3, 8, 0.015)?;
+        assert!(
+            ProactiveController::new(
+                ContextSpeedLimit { limit: 1.0 },
+                &wrong_horizon,
+                OptimiserConfig::default()
+            )
+            .is_err()
+        );
+        Ok(())
+    }
+}

@@ -1,0 +1,478 @@
+//! ONNX Runtime inference of the exported forward model and slip classifier.
+//!
+//! The runtime library is not linked: `ort`'s `load-dynamic` opens the `libonnxruntime.so.*`
+//! that the `onnxruntime` wheel ships (the Python side finds it and passes the path). Sessions
+//! run with a fixed intra-op thread count (default 1), one inter-op thread and spinning off,
+//! so the simulation keeps a core.
+//!
+//! Two ways to evaluate candidates, both one batched call per model per optimiser iteration:
+//!
+//! * [`SplitSlipModel`] (`actp_encode.onnx` + `actp_rollout_slip.onnx`): the context half of
+//!   ACTP is the same for every candidate, so it is encoded once per control step and only
+//!   the rollout + classifier run per candidate.
+//! * [`ContractSlipModel`] (`actp.onnx` + `slip_classifier.onnx`, the DESIGN.md §4 contract):
+//!   for models that come without the split graphs.
+
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use ort::environment::Environment;
+use ort::session::Session;
+use ort::session::builder::{GraphOptimizationLevel, SessionBuilder};
+use ort::value::{TensorRef, ValueType};
+
+use crate::TWIST_DIM;
+use crate::error::{Result, SlipMpcError, format_shape};
+use crate::optimiser::SlipEvaluator;
+
+/// Frames of context the forward model reads.
+pub const CONTEXT: usize = 10;
+/// Values in one tactile frame (16 taxels × 3 axes).
+pub const TACTILE_DIM: usize = 48;
+
+/// The six tensors `actp_encode` returns and `actp_rollout_slip` takes, in order.
+pub const STATE_NAMES: [&str; 6] = [
+    "lstm1_h",
+    "lstm1_c",
+    "lstm2_h",
+    "lstm2_c",
+    "last_tactile",
+    "robot_state",
+];
+
+static ENVIRONMENT: OnceLock<Environment> = OnceLock::new();
+
+/// Loads ONNX Runtime from `library` (once per process; later calls return the first
+/// environment whatever path they pass).
+pub fn load_runtime(library: &Path) -> Result<&'static Environment> {
+    if let Some(env) = ENVIRONMENT.get() {
+        return Ok(env);
+    }
+    if !library.is_file() {
+        return Err(SlipMpcError::Runtime {
+            reason: format!(
+                "ONNX Runtime library {} does not exist; pass the libonnxruntime.so.* shipped in \
+                 the onnxruntime wheel (onnxruntime/capi/), version ≥ 1.22",
+                library.display()
+            ),
+        });
+    }
+    let builder = ort::init_from(library).map_err(|e| SlipMpcError::Runtime {
+        reason: format!(
+            "cannot load ONNX Runtime from {}: {e} (slipmpc needs onnxruntime ≥ 1.22)",
+            library.display()
+        ),
+    })?;
+    let env = builder
+        .with_name("slipmpc")
+        .build()
+        .map_err(|e| runtime_error("creating the ONNX Runtime environment", &e))?;
+    Ok(ENVIRONMENT.get_or_init(|| env))
+}
+
+fn runtime_error(doing: &str, e: &ort::Error) -> SlipMpcError {
+    SlipMpcError::Runtime {
+        reason: format!("{doing}: {e}"),
+    }
+}
+
+fn session_builder(env: &Environment, threads: usize) -> ort::Result<SessionBuilder> {
+    Ok(Session::builder(env)?
+        .with_optimization_level(GraphOptimizationLevel::All)?
+        .with_intra_threads(threads)?
+        .with_inter_threads(1)?
+        .with_intra_op_spinning(false)?
+        .with_inter_op_spinning(false)?)
+}
+
+/// One ONNX session whose input and output names were checked against what we feed it.
+#[derive(Debug)]
+pub struct OnnxModel {
+    session: Session,
+    path: PathBuf,
+}
+
+impl OnnxModel {
+    /// Opens `path` with `threads` intra-op threads and checks that its inputs are exactly
+    /// `inputs` (in order, float32) and that its outputs include `outputs`.
+    pub fn load(
+        env: &Environment,
+        path: &Path,
+        inputs: &[&str],
+        outputs: &[&str],
+        threads: usize,
+    ) -> Result<Self> {
+        let model_error = |reason: String| SlipMpcError::Model {
+            path: path.display().to_string(),
+            reason,
+        };
+        if !path.is_file() {
+            return Err(model_error(
+                "no such file; export models with `slipmpc export` (or \
+                 slipmpc.models.export.export_random for untrained ones)"
+                    .to_owned(),
+            ));
+        }
+        if threads == 0 || threads > 64 {
+            return Err(SlipMpcError::parameter(
+                "threads",
+                "must be in 1..=64",
+                threads,
+            ));
+        }
+        let session = session_builder(env, threads)
+            .map_err(|e| runtime_error("configuring an ONNX Runtime session", &e))?
+            .commit_from_file(path)
+            .map_err(|e| model_error(format!("ONNX Runtime cannot load it: {e}")))?;
+        let got_inputs: Vec<&str> = session
+            .inputs()
+            .iter()
+            .map(ort::value::Outlet::name)
+            .collect();
+        if got_inputs != inputs {
+            return Err(model_error(format!(
+                "inputs are {got_inputs:?}, expected {inputs:?}"
+            )));
+        }
+        for input in session.inputs() {
+            if let ValueType::Tensor { ty, .. } = input.dtype()
+                && *ty != ort::value::TensorElementType::Float32
+            {
+                return Err(model_error(format!(
+                    "input {} is {ty:?}, expected float32",
+                    input.name()
+                )));
+            }
+        }
+        let got_outputs: Vec<&str> = session
+            .outputs()
+            .iter()
+            .map(ort::value::Outlet::name)
+            .collect();
+        if let Some(missing) = outputs.iter().find(|o| !got_outputs.contains(o)) {
+            return Err(model_error(format!(
+                "has no output {missing:?} (outputs are {got_outputs:?})"
+            )));
+        }
+        Ok(Self {
+            session,
+            path: path.to_path_buf(),
+        })
+    }
+
+    /// The model file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Runs the session on float32 inputs `(shape, data)` in input order and copies the
+    /// named outputs into `outputs` (each must have exactly the output's size).
+    pub fn run(
+        &mut self,
+        inputs: &[(&[usize], &[f32])],
+        outputs: &mut [(&str, &mut [f32])],
+    ) -> Result<()> {
+        let mut values = Vec::with_capacity(inputs.len());
+        for &(shape, data) in inputs {
+            let shape: Vec<i64> = shape.iter().map(|&d| d as i64).collect();
+            let tensor = TensorRef::from_array_view((shape, data))
+                .map_err(|e| runtime_error("wrapping an input tensor", &e))?;
+            values.push(ort::session::SessionInputValue::from(tensor));
+        }
+        let path = self.path.display().to_string();
+        let result = self
+            .session
+            .run(values.as_slice())
+            .map_err(|e| runtime_error(&format!("running {path}"), &e))?;
+        for (name, out) in outputs.iter_mut() {
+            let value = result.get(*name).ok_or_else(|| SlipMpcError::Model {
+                path: path.clone(),
+                reason: format!("produced no output {name:?}"),
+            })?;
+            let (shape, data) = value
+                .try_extract_tensor::<f32>()
+                .map_err(|e| runtime_error(&format!("reading output {name}"), &e))?;
+            if data.len() != out.len() {
+                return Err(SlipMpcError::Model {
+                    path,
+                    reason: format!(
+                        "output {name} has shape {shape:?} ({} values), expected {} values",
+                        data.len(),
+                        out.len()
+                    ),
+                });
+            }
+            out.copy_from_slice(data);
+        }
+        Ok(())
+    }
+}
+
+/// Checks that a context has the shape the forward model reads.
+pub fn check_context(tactile: &[f32], robot: &[f32]) -> Result<()> {
+    if tactile.len() != CONTEXT * TACTILE_DIM {
+        return Err(SlipMpcError::shape(
+            "tactile_context",
+            format_shape(&[CONTEXT, TACTILE_DIM]),
+            format!("{} values", tactile.len()),
+        ));
+    }
+    if robot.len() != CONTEXT * TWIST_DIM {
+        return Err(SlipMpcError::shape(
+            "robot_context",
+            format_shape(&[CONTEXT, TWIST_DIM]),
+            format!("{} values", robot.len()),
+        ));
+    }
+    crate::error::ensure_finite("tactile_context", tactile)?;
+    crate::error::ensure_finite("robot_context", robot)
+}
+
+/// A slip predictor the controller can set a context on and evaluate plans with.
+pub trait ContextualSlipModel: SlipEvaluator {
+    /// Sets the observed context for the following evaluations: `tactile` `[10][48]` frames
+    /// (sensor units) and `robot` `[10][6]` measured twists (m/s, rad/s).
+    fn set_context(&mut self, tactile: &[f32], robot: &[f32]) -> Result<()>;
+    /// Horizon the model predicts over.
+    fn horizon(&self) -> usize;
+}
+
+/// ACTP split at the actions: the context is encoded once per step (`actp_encode.onnx`), then
+/// candidates are rolled out and classified together (`actp_rollout_slip.onnx`).
+#[derive(Debug)]
+pub struct SplitSlipModel {
+    encode: OnnxModel,
+    rollout: OnnxModel,
+    horizon: usize,
+    /// The encoded state, `STATE_NAMES` order, each `[1, dim]`.
+    state: Vec<Vec<f32>>,
+    state_dims: Vec<usize>,
+    has_context: bool,
+    scratch_pred: Vec<f32>,
+}
+
+impl SplitSlipModel {
+    /// Opens `encode` and `rollout_slip` (paths) with `threads` intra-op threads each.
+    pub fn load(
+        env: &Environment,
+        encode: &Path,
+        rollout_slip: &Path,
+        horizon: usize,
+        threads: usize,
+    ) -> Result<Self> {
+        let encode = OnnxModel::load(
+            env,
+            encode,
+            &["tactile_context", "robot_context"],
+            &STATE_NAMES,
+            threads,
+        )?;
+        let mut rollout_inputs: Vec<&str> = STATE_NAMES.to_vec();
+        rollout_inputs.push("actions");
+        let rollout = OnnxModel::load(
+            env,
+            rollout_slip,
+            &rollout_inputs,
+            &["tactile_pred", "slip_prob"],
+            threads,
+        )?;
+        // State sizes: read from the encoder's outputs (hidden size is a model choice).
+        let mut state_dims = Vec::with_capacity(STATE_NAMES.len());
+        for name in STATE_NAMES {
+            let dim = encode
+                .session
+                .outputs()
+                .iter()
+                .find(|o| o.name() == name)
+                .and_then(|o| o.dtype().tensor_shape().and_then(|s| s.last().copied()))
+                .filter(|&d| d > 0)
+                .ok_or_else(|| SlipMpcError::Model {
+                    path: encode.path().display().to_string(),
+                    reason: format!("output {name} has no static last dimension"),
+                })?;
+            state_dims.push(dim as usize);
+        }
+        Ok(Self {
+            state: state_dims.iter().map(|&d| vec![0.0; d]).collect(),
+            state_dims,
+            encode,
+            rollout,
+            horizon,
+            has_context: false,
+            scratch_pred: Vec::new(),
+        })
+    }
+}
+
+impl ContextualSlipModel for SplitSlipModel {
+    fn set_context(&mut self, tactile: &[f32], robot: &[f32]) -> Result<()> {
+        check_context(tactile, robot)?;
+        let ts = [1, CONTEXT, TACTILE_DIM];
+        let rs = [1, CONTEXT, TWIST_DIM];
+        let (a, rest) = self.state.split_at_mut(1);
+        let (b, rest) = rest.split_at_mut(1);
+        let (c, rest) = rest.split_at_mut(1);
+        let (d, rest) = rest.split_at_mut(1);
+        let (e, f) = rest.split_at_mut(1);
+        let mut outputs = [
+            (STATE_NAMES[0], a[0].as_mut_slice()),
+            (STATE_NAMES[1], b[0].as_mut_slice()),
+            (STATE_NAMES[2], c[0].as_mut_slice()),
+            (STATE_NAMES[3], d[0].as_mut_slice()),
+            (STATE_NAMES[4], e[0].as_mut_slice()),
+            (STATE_NAMES[5], f[0].as_mut_slice()),
+        ];
+        self.encode
+            .run(&[(&ts, tactile), (&rs, robot)], &mut outputs)?;
+        self.has_context = true;
+        Ok(())
+    }
+
+    fn horizon(&self) -> usize {
+        self.horizon
+    }
+}
+
+impl SlipEvaluator for SplitSlipModel {
+    fn evaluate(&mut self, plans: &[f32], count: usize, slip_prob: &mut [f32]) -> Result<()> {
+        if !self.has_context {
+            return Err(SlipMpcError::parameter(
+                "context",
+                "must be set (set_context) before evaluating plans",
+                "none",
+            ));
+        }
+        let c = self.horizon;
+        check_batch(plans, count, c, slip_prob)?;
+        let shapes: Vec<[usize; 2]> = self.state_dims.iter().map(|&d| [1, d]).collect();
+        let action_shape = [count, c, TWIST_DIM];
+        let mut inputs: Vec<(&[usize], &[f32])> = shapes
+            .iter()
+            .zip(&self.state)
+            .map(|(s, v)| (s.as_slice(), v.as_slice()))
+            .collect();
+        inputs.push((&action_shape, plans));
+        self.scratch_pred.resize(count * c * TACTILE_DIM, 0.0);
+        self.rollout.run(
+            &inputs,
+            &mut [
+                ("slip_prob", slip_prob),
+                ("tactile_pred", self.scratch_pred.as_mut_slice()),
+            ],
+        )
+    }
+}
+
+/// The DESIGN.md §4 contract models: `actp.onnx` on the tiled context, then
+/// `slip_classifier.onnx` on the predicted frames.
+#[derive(Debug)]
+pub struct ContractSlipModel {
+    actp: OnnxModel,
+    classifier: OnnxModel,
+    horizon: usize,
+    tactile: Vec<f32>,
+    robot: Vec<f32>,
+    tiled_tactile: Vec<f32>,
+    tiled_robot: Vec<f32>,
+    pred: Vec<f32>,
+    has_context: bool,
+}
+
+impl ContractSlipModel {
+    /// Opens `actp` and `slip_classifier` with `threads` intra-op threads each.
+    pub fn load(
+        env: &Environment,
+        actp: &Path,
+        classifier: &Path,
+        horizon: usize,
+        threads: usize,
+    ) -> Result<Self> {
+        Ok(Self {
+            actp: OnnxModel::load(
+                env,
+                actp,
+                &["tactile_context", "robot_context", "actions"],
+                &["tactile_pred"],
+                threads,
+            )?,
+            classifier: OnnxModel::load(env, classifier, &["tactile"], &["slip_prob"], threads)?,
+            horizon,
+            tactile: Vec::new(),
+            robot: Vec::new(),
+            tiled_tactile: Vec::new(),
+            tiled_robot: Vec::new(),
+            pred: Vec::new(),
+            has_context: false,
+        })
+    }
+
+    /// Predicted frames `[count][horizon][48]` of the last evaluation.
+    pub fn last_prediction(&self) -> &[f32] {
+        &self.pred
+    }
+}
+
+impl ContextualSlipModel for ContractSlipModel {
+    fn set_context(&mut self, tactile: &[f32], robot: &[f32]) -> Result<()> {
+        check_context(tactile, robot)?;
+        self.tactile.clear();
+        self.tactile.extend_from_slice(tactile);
+        self.robot.clear();
+        self.robot.extend_from_slice(robot);
+        self.has_context = true;
+        Ok(())
+    }
+
+    fn horizon(&self) -> usize {
+        self.horizon
+    }
+}
+
+impl SlipEvaluator for ContractSlipModel {
+    fn evaluate(&mut self, plans: &[f32], count: usize, slip_prob: &mut [f32]) -> Result<()> {
+        if !self.has_context {
+            return Err(SlipMpcError::parameter(
+                "context",
+                "must be set (set_context) before evaluating plans",
+                "none",
+            ));
+        }
+        let c = self.horizon;
+        check_batch(plans, count, c, slip_prob)?;
+        // The contract graph has no broadcast: tile the context over the batch (buffers grow
+        // to the largest batch once and are reused).
+        tile(&self.tactile, count, &mut self.tiled_tactile);
+        tile(&self.robot, count, &mut self.tiled_robot);
+        self.pred.resize(count * c * TACTILE_DIM, 0.0);
+        self.actp.run(
+            &[
+                (&[count, CONTEXT, TACTILE_DIM], &self.tiled_tactile),
+                (&[count, CONTEXT, TWIST_DIM], &self.tiled_robot),
+                (&[count, c, TWIST_DIM], plans),
+            ],
+            &mut [("tactile_pred", self.pred.as_mut_slice())],
+        )?;
+        self.classifier.run(
+            &[(&[count, c, TACTILE_DIM], &self.pred)],
+            &mut [("slip_prob", slip_prob)],
+        )
+    }
+}
+
+fn tile(src: &[f32], count: usize, dst: &mut Vec<f32>) {
+    dst.clear();
+    for _ in 0..count {
+        dst.extend_from_slice(src);
+    }
+}
+
+fn check_batch(plans: &[f32], count: usize, horizon: usize, slip: &[f32]) -> Result<()> {
+    if plans.len() != count * horizon * TWIST_DIM || slip.len() != count * horizon || count == 0 {
+        return Err(SlipMpcError::shape(
+            "plans",
+            format!("[{count}, {horizon}, 6] with slip_prob [{count}, {horizon}], count ≥ 1"),
+            format!("{} plan values, {} slip values", plans.len(), slip.len()),
+        ));
+    }
+    Ok(())
+}

@@ -1,0 +1,802 @@
+//! Feasibility-first iCEM over the basis weights.
+//!
+//! Decision variable: a weight matrix `w` (`n × 6`) whose residual `ζ = wᵀΦ` bends the
+//! reference in spherical coordinates ([`crate::modulation`]). Problem (paper eq. 10):
+//! minimise `‖ζ‖²` subject to predicted slip below the threshold at every horizon step and the
+//! per-step acceleration bounds. The bounds are enforced by projecting every candidate
+//! ([`crate::projection`]) before it is evaluated; the slip constraint by ranking.
+//!
+//! The sampler is iCEM (Pinneri et al., 2020) cut to what matters at ~100 evaluations per
+//! control step: coloured noise across the basis functions (smooth residuals), elites carried
+//! from one iteration to the next without re-evaluation, a warm start from the previous step's
+//! solution shifted one control step, and a population that shrinks over the iterations.
+//! Candidates are ranked feasibility-first: feasible ones (all `p_k < threshold`) by `‖ζ‖²`,
+//! then infeasible ones by their mean predicted slip.
+//!
+//! The optimiser is generic over a [`SlipEvaluator`], so it is tested without ONNX.
+
+use nalgebra::DMatrix;
+use rand::SeedableRng;
+use rand_distr::{Distribution, StandardNormal};
+use rand_xoshiro::Xoshiro256PlusPlus;
+
+use crate::TWIST_DIM;
+use crate::basis::GaussianBasis;
+use crate::error::{Result, SlipMpcError, ensure_finite};
+use crate::modulation::Modulator;
+use crate::projection::AccelerationBounds;
+
+/// What the optimiser needs from a forward model: predicted slip per step for a batch of
+/// executed trajectories.
+pub trait SlipEvaluator {
+    /// Writes the slip probability of every horizon step of each plan into `slip_prob`.
+    ///
+    /// `plans` is `[count][horizon][6]` executed twists (m/s, rad/s); `slip_prob` is
+    /// `[count][horizon]`. All `count` plans are evaluated in one batch.
+    fn evaluate(&mut self, plans: &[f32], count: usize, slip_prob: &mut [f32]) -> Result<()>;
+}
+
+/// Optimiser settings. All sizes are per control step.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OptimiserConfig {
+    /// Population of the first iteration.
+    pub samples: usize,
+    /// Iterations per control step.
+    pub iterations: usize,
+    /// Elites that set the next sampling distribution.
+    pub elites: usize,
+    /// The population is divided by this factor each iteration (iCEM's γ; ≥ 1).
+    pub shrink: f64,
+    /// Fraction of the elites carried into the next iteration without re-evaluation.
+    pub keep_elites: f64,
+    /// Noise colour β across the basis functions: 0 white, 2 Brownian (smoother residuals).
+    pub noise_colour: f64,
+    /// Initial standard deviation of each weight column, in the units of the spherical
+    /// coordinate it modulates: `[ρ_v (m/s), θ_v, φ_v (rad), ρ_w (rad/s), θ_w, φ_w (rad)]`.
+    pub initial_std: [f64; 6],
+    /// Lower bound on the sampling spread, as a fraction of `initial_std`.
+    pub min_std_fraction: f64,
+    /// Weight of the previous distribution in the update (iCEM's momentum α).
+    pub momentum: f64,
+    /// A step is predicted to slip when its probability is ≥ this.
+    pub threshold: f64,
+    /// Per-step twist change bounds `lb < 0` (m/s, rad/s per control step).
+    pub lower: [f64; 6],
+    /// Per-step twist change bounds `ub > 0`.
+    pub upper: [f64; 6],
+    /// Start the next step's search from this step's solution shifted one step.
+    pub warm_start: bool,
+    /// Seed of the sampler.
+    pub seed: u64,
+}
+
+impl Default for OptimiserConfig {
+    fn default() -> Self {
+        Self {
+            samples: 64,
+            iterations: 3,
+            elites: 8,
+            shrink: 1.5,
+            keep_elites: 0.3,
+            noise_colour: 2.0,
+            initial_std: [0.05, 0.2, 0.2, 0.1, 0.2, 0.2],
+            min_std_fraction: 0.05,
+            momentum: 0.1,
+            threshold: 0.5,
+            // Twist change per 50 ms control step: 0.05 m/s per step = 1 m/s², 0.1 rad/s per
+            // step = 2 rad/s², well inside the Panda's Cartesian limits (13 m/s², 25 rad/s²).
+            lower: [-0.05, -0.05, -0.05, -0.1, -0.1, -0.1],
+            upper: [0.05, 0.05, 0.05, 0.1, 0.1, 0.1],
+            warm_start: true,
+            seed: 0,
+        }
+    }
+}
+
+impl OptimiserConfig {
+    /// Checks every field, naming the first bad one and what is allowed.
+    pub fn validate(&self) -> Result<()> {
+        let positive = |name: &str, v: usize| {
+            if v == 0 {
+                Err(SlipMpcError::parameter(name, "must be ≥ 1", v))
+            } else {
+                Ok(())
+            }
+        };
+        positive("samples", self.samples)?;
+        positive("iterations", self.iterations)?;
+        positive("elites", self.elites)?;
+        if self.elites > self.samples {
+            return Err(SlipMpcError::parameter(
+                "elites",
+                format!("must be ≤ samples ({})", self.samples),
+                self.elites,
+            ));
+        }
+        let in_range = |name: &str, v: f64, lo: f64, hi: f64, text: &str| {
+            if v.is_finite() && v >= lo && v <= hi {
+                Ok(())
+            } else {
+                Err(SlipMpcError::parameter(name, text, v))
+            }
+        };
+        in_range("shrink", self.shrink, 1.0, 100.0, "must be in [1, 100]")?;
+        in_range(
+            "keep_elites",
+            self.keep_elites,
+            0.0,
+            1.0,
+            "must be in [0, 1]",
+        )?;
+        in_range(
+            "noise_colour",
+            self.noise_colour,
+            0.0,
+            6.0,
+            "must be in [0, 6]",
+        )?;
+        in_range(
+            "min_std_fraction",
+            self.min_std_fraction,
+            0.0,
+            1.0,
+            "must be in [0, 1]",
+        )?;
+        in_range("momentum", self.momentum, 0.0, 0.999, "must be in [0, 1)")?;
+        in_range("threshold", self.threshold, 1e-6, 1.0, "must be in (0, 1]")?;
+        for (j, &s) in self.initial_std.iter().enumerate() {
+            in_range(
+                "initial_std",
+                s,
+                0.0,
+                100.0,
+                &format!("every component must be in [0, 100] (component {j})"),
+            )?;
+        }
+        AccelerationBounds::new(self.lower, self.upper)?;
+        Ok(())
+    }
+
+    /// Population of iteration `i`: `samples / shrink^i`, never below `elites`.
+    pub fn population(&self, iteration: usize) -> usize {
+        let n = (self.samples as f64 / self.shrink.powi(iteration as i32)).round() as usize;
+        n.max(self.elites)
+    }
+}
+
+/// The outcome of one optimisation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Solution {
+    /// Best weights `[n][6]`.
+    pub weights: Vec<f32>,
+    /// Its executed (projected) trajectory `[c][6]`.
+    pub plan: Vec<f32>,
+    /// Its predicted slip probability per step `[c]`.
+    pub slip_prob: Vec<f32>,
+    /// `‖ζ‖²` of the best candidate (the objective at the last iteration, ROV).
+    pub objective: f64,
+    /// Whether the best candidate is predicted slip-free at every step.
+    pub feasible: bool,
+    /// Iterations run.
+    pub iterations: usize,
+    /// Candidates evaluated.
+    pub evaluations: usize,
+}
+
+/// Probes of the best feasible candidate per iteration: three uniform shrinks towards the
+/// reference, each of the six weight columns (twist coordinates) shrunk on its own, and each
+/// basis function's row shrunk on its own (the last `n` probes).
+const UNIFORM_PROBES: [f32; 3] = [0.9, 0.75, 0.5];
+const PART_SHRINK: f32 = 0.7;
+
+/// The factor probe `p` applies to weight `(k, j)`.
+fn probe_factor(p: usize, k: usize, j: usize) -> f32 {
+    let u = UNIFORM_PROBES.len();
+    if let Some(&f) = UNIFORM_PROBES.get(p) {
+        f
+    } else if p < u + TWIST_DIM {
+        if p - u == j { PART_SHRINK } else { 1.0 }
+    } else if p - u - TWIST_DIM == k {
+        PART_SHRINK
+    } else {
+        1.0
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Score {
+    feasible: bool,
+    objective: f64,
+    mean_slip: f64,
+}
+
+impl Score {
+    /// Feasible first by objective; then by mean predicted slip; ties by objective.
+    fn key(&self) -> (u8, f64, f64) {
+        if self.feasible {
+            (0, self.objective, 0.0)
+        } else {
+            (1, self.mean_slip, self.objective)
+        }
+    }
+
+    fn better_than(&self, other: &Self) -> bool {
+        self.key()
+            .partial_cmp(&other.key())
+            .is_some_and(std::cmp::Ordering::is_lt)
+    }
+}
+
+#[derive(Debug, Clone)]
+struct Elite {
+    weights: Vec<f32>,
+    score: Score,
+}
+
+/// Sampling optimiser with buffers sized once for the largest population.
+#[derive(Debug)]
+pub struct Optimiser {
+    config: OptimiserConfig,
+    bounds: AccelerationBounds<f32>,
+    modulator: Modulator<f32>,
+    n_basis: usize,
+    horizon: usize,
+    /// `w ↦ w'` whose residual is `ζ` advanced by one control step (last step held), `[n][n]`.
+    shift: Vec<f64>,
+    /// Spectral amplitudes of the coloured noise, per frequency.
+    noise_amplitude: Vec<f64>,
+    rng: Xoshiro256PlusPlus,
+    previous: Option<Vec<f32>>,
+    weights: Vec<f32>,
+    plans: Vec<f32>,
+    slip: Vec<f32>,
+    scores: Vec<Score>,
+    order: Vec<usize>,
+}
+
+impl Optimiser {
+    /// An optimiser for `basis` with `config` (validated).
+    pub fn new(basis: &GaussianBasis, config: OptimiserConfig) -> Result<Self> {
+        config.validate()?;
+        let n = basis.n_basis();
+        let c = basis.horizon();
+        let bounds = AccelerationBounds::new(
+            config.lower.map(|v| v as f32),
+            config.upper.map(|v| v as f32),
+        )?;
+        let capacity = config.samples + config.elites;
+        let rng = Xoshiro256PlusPlus::seed_from_u64(config.seed);
+        Ok(Self {
+            modulator: Modulator::new(basis, &vec![0.0_f32; c * TWIST_DIM])?,
+            shift: shift_matrix(basis),
+            noise_amplitude: noise_amplitudes(n, config.noise_colour),
+            bounds,
+            n_basis: n,
+            horizon: c,
+            rng,
+            previous: None,
+            weights: vec![0.0; capacity * n * TWIST_DIM],
+            plans: vec![0.0; capacity * c * TWIST_DIM],
+            slip: vec![0.0; capacity * c],
+            scores: Vec::with_capacity(capacity),
+            order: Vec::with_capacity(capacity),
+            config,
+        })
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &OptimiserConfig {
+        &self.config
+    }
+
+    /// The acceleration bounds every plan is projected onto.
+    pub fn bounds(&self) -> &AccelerationBounds<f32> {
+        &self.bounds
+    }
+
+    /// Horizon `c`.
+    pub fn horizon(&self) -> usize {
+        self.horizon
+    }
+
+    /// Forgets the warm start and re-seeds the sampler: the next call behaves like the first.
+    pub fn reset(&mut self) {
+        self.previous = None;
+        self.rng = Xoshiro256PlusPlus::seed_from_u64(self.config.seed);
+    }
+
+    /// Forgets only the warm start (the next step starts from the unmodified reference).
+    pub fn clear_warm_start(&mut self) {
+        self.previous = None;
+    }
+
+    /// The reference projected onto the bounds from `observed`, `[c][6]`: what the fast path
+    /// executes.
+    pub fn projected_reference(
+        &mut self,
+        reference: &[f32],
+        observed: &[f32; 6],
+    ) -> Result<Vec<f32>> {
+        self.modulator.set_reference(reference)?;
+        let mut plan = reference.to_vec();
+        self.bounds.project_in_place(&mut plan, observed);
+        Ok(plan)
+    }
+
+    /// Searches weights for `reference` (`[c][6]`) from the `observed` twist.
+    pub fn optimise<E: SlipEvaluator>(
+        &mut self,
+        evaluator: &mut E,
+        reference: &[f32],
+        observed: &[f32; 6],
+    ) -> Result<Solution> {
+        ensure_finite("observed", observed)?;
+        self.modulator.set_reference(reference)?;
+        let n = self.n_basis;
+        let c = self.horizon;
+        let wl = n * TWIST_DIM;
+        let tl = c * TWIST_DIM;
+        let cfg = self.config.clone();
+        let std0: Vec<f64> = (0..wl).map(|i| cfg.initial_std[i % TWIST_DIM]).collect();
+        let mut mean: Vec<f64> = match (&self.previous, cfg.warm_start) {
+            (Some(prev), true) => self.shifted(prev),
+            _ => vec![0.0; wl],
+        };
+        let mut std = std0.clone();
+        let mut kept: Vec<Elite> = Vec::new();
+        let mut best: Option<(Elite, Vec<f32>, Vec<f32>)> = None;
+        let mut evaluations = 0;
+        for iteration in 0..cfg.iterations {
+            let count = cfg.population(iteration);
+            // Candidate 0 is the distribution's mean: at the first iteration that is the warm
+            // start, at the last the refined mean (iCEM adds it there too).
+            // Then probes of the best feasible candidate so far shrunk towards the reference:
+            // the objective is a quadratic about w = 0, so these walk to the feasibility
+            // boundary along cheap directions, which random samples rarely hit.
+            let anchor: Option<Vec<f32>> = match &best {
+                Some((e, _, _)) if e.score.feasible => Some(e.weights.clone()),
+                _ if iteration == 0 && mean.iter().any(|&m| m != 0.0) => {
+                    Some(mean.iter().map(|&m| m as f32).collect())
+                }
+                _ => None,
+            };
+            self.fill_population(iteration, count, &mean, &std, anchor.as_deref());
+            self.evaluate_population(evaluator, count, observed)?;
+            evaluations += count;
+            // The best of this iteration, with its plan (elites kept from earlier iterations
+            // were already compared when they were new).
+            self.order.clear();
+            self.order.extend(0..count);
+            let scores = &self.scores;
+            self.order.sort_by(|&a, &b| {
+                scores[a]
+                    .key()
+                    .partial_cmp(&scores[b].key())
+                    .unwrap_or(std::cmp::Ordering::Equal)
+            });
+            let top = self.order[0];
+            if best
+                .as_ref()
+                .is_none_or(|(e, _, _)| scores[top].better_than(&e.score))
+            {
+                best = Some((
+                    Elite {
+                        weights: self.weights[top * wl..(top + 1) * wl].to_vec(),
+                        score: scores[top],
+                    },
+                    self.plans[top * tl..(top + 1) * tl].to_vec(),
+                    self.slip[top * c..(top + 1) * c].to_vec(),
+                ));
+            }
+            // Elites: this iteration's best merged with those kept from the last one.
+            let mut pool: Vec<Elite> = self
+                .order
+                .iter()
+                .take(cfg.elites)
+                .map(|&i| Elite {
+                    weights: self.weights[i * wl..(i + 1) * wl].to_vec(),
+                    score: scores[i],
+                })
+                .collect();
+            pool.append(&mut kept);
+            pool.sort_by(|a, b| {
+                a.score
+                    .key()
+                    .partial_cmp(&b.score.key())
+                    .unwrap_or(std::cmp::Ordering::Equal)
+            });
+            pool.truncate(cfg.elites);
+            update_distribution(&pool, cfg.momentum, &mut mean, &mut std);
+            for (s, &s0) in std.iter_mut().zip(&std0) {
+                *s = s.max(s0 * cfg.min_std_fraction);
+            }
+            let keep = ((cfg.elites as f64) * cfg.keep_elites).ceil() as usize;
+            pool.truncate(keep);
+            kept = pool;
+        }
+        let Some((elite, plan, slip_prob)) = best else {
+            return Err(SlipMpcError::parameter("iterations", "must be ≥ 1", 0));
+        };
+        self.previous = Some(elite.weights.clone());
+        Ok(Solution {
+            weights: elite.weights,
+            plan,
+            slip_prob,
+            objective: elite.score.objective,
+            feasible: elite.score.feasible,
+            iterations: cfg.iterations,
+            evaluations,
+        })
+    }
+
+    /// Writes `count` candidates into the weight buffer: the mean (first and last iteration),
+    /// probes of `anchor`, then coloured samples about `mean` with spread `std`.
+    fn fill_population(
+        &mut self,
+        iteration: usize,
+        count: usize,
+        mean: &[f64],
+        std: &[f64],
+        anchor: Option<&[f32]>,
+    ) {
+        let n = self.n_basis;
+        let wl = n * TWIST_DIM;
+        let probes = UNIFORM_PROBES.len() + TWIST_DIM + n;
+        let last = iteration + 1 == self.config.iterations;
+        for i in 0..count {
+            let w = &mut self.weights[i * wl..(i + 1) * wl];
+            let probe = i.wrapping_sub(1);
+            if i == 0 && (iteration == 0 || last) {
+                for (wk, &m) in w.iter_mut().zip(mean) {
+                    *wk = m as f32;
+                }
+            } else if let (Some(a), true) = (anchor, probe < probes && count > 2 * probes) {
+                for (idx, (wk, &v)) in w.iter_mut().zip(a).enumerate() {
+                    *wk = v * probe_factor(probe, idx / TWIST_DIM, idx % TWIST_DIM);
+                }
+            } else {
+                sample_coloured(&mut self.rng, &self.noise_amplitude, n, mean, std, w);
+            }
+        }
+    }
+
+    /// Modulates, projects and evaluates the first `count` candidates in one batch, and
+    /// scores them into `self.scores`.
+    fn evaluate_population<E: SlipEvaluator>(
+        &mut self,
+        evaluator: &mut E,
+        count: usize,
+        observed: &[f32; 6],
+    ) -> Result<()> {
+        let c = self.horizon;
+        let wl = self.n_basis * TWIST_DIM;
+        let tl = c * TWIST_DIM;
+        let weights = &self.weights[..count * wl];
+        let plans = &mut self.plans[..count * tl];
+        self.modulator.modulate_batch_into(weights, plans)?;
+        self.bounds.project_batch_in_place(plans, c, observed)?;
+        let slip = &mut self.slip[..count * c];
+        evaluator.evaluate(plans, count, slip)?;
+        if let Some(index) = slip.iter().position(|p| !p.is_finite()) {
+            return Err(SlipMpcError::NonFinite {
+                what: "predicted slip probability".to_owned(),
+                index,
+                value: format!("{:?}", slip[index]),
+            });
+        }
+        let threshold = self.config.threshold;
+        self.scores.clear();
+        for (p, w) in slip.chunks_exact(c).zip(weights.chunks_exact(wl)) {
+            self.scores.push(Score {
+                feasible: p.iter().all(|&v| f64::from(v) < threshold),
+                objective: f64::from(self.modulator.residual_norm_sq_unchecked(w)),
+                mean_slip: p.iter().map(|&v| f64::from(v)).sum::<f64>() / c as f64,
+            });
+        }
+        Ok(())
+    }
+
+    fn shifted(&self, previous: &[f32]) -> Vec<f64> {
+        let n = self.n_basis;
+        let mut out = vec![0.0; n * TWIST_DIM];
+        for a in 0..n {
+            for b in 0..n {
+                let s = self.shift[a * n + b];
+                for j in 0..TWIST_DIM {
+                    out[a * TWIST_DIM + j] += s * f64::from(previous[b * TWIST_DIM + j]);
+                }
+            }
+        }
+        out
+    }
+}
+
+/// `S = (ΦΦᵀ)⁺ Φ D Φᵀ`, with `D` advancing a residual by one step (last value held): the
+/// least-squares weights of the shifted residual.
+fn shift_matrix(basis: &GaussianBasis) -> Vec<f64> {
+    let phi = basis.matrix();
+    let c = basis.horizon();
+    let n = basis.n_basis();
+    let mut d = DMatrix::<f64>::zeros(c, c);
+    for t in 0..c {
+        d[(t, (t + 1).min(c - 1))] = 1.0;
+    }
+    let gram = phi * phi.transpose();
+    let pinv = gram
+        .clone()
+        .pseudo_inverse(1e-12)
+        .unwrap_or_else(|_| DMatrix::identity(n, n));
+    let s = pinv * phi * d * phi.transpose();
+    let mut out = Vec::with_capacity(n * n);
+    for a in 0..n {
+        for b in 0..n {
+            out.push(s[(a, b)]);
+        }
+    }
+    out
+}
+
+/// Amplitudes `f^(−β/2)` of the real DFT terms `m = 0..=n/2` (f₀ clamped to the lowest
+/// frequency), normalised so that each sample has unit variance.
+fn noise_amplitudes(n: usize, beta: f64) -> Vec<f64> {
+    let terms = n / 2 + 1;
+    let mut amp: Vec<f64> = (0..terms)
+        .map(|m| {
+            let f = (m.max(1) as f64) / n as f64;
+            f.powf(-beta / 2.0)
+        })
+        .collect();
+    let total: f64 = amp.iter().map(|a| a * a).sum();
+    let norm = total.sqrt();
+    for a in &mut amp {
+        *a /= norm;
+    }
+    amp
+}
+
+/// Writes `mean + std ⊙ noise` into `out` (`[n][6]`), the noise coloured along the basis index
+/// independently for each of the six columns.
+fn sample_coloured(
+    rng: &mut Xoshiro256PlusPlus,
+    amplitude: &[f64],
+    n: usize,
+    mean: &[f64],
+    std: &[f64],
+    out: &mut [f32],
+) {
+    for j in 0..TWIST_DIM {
+        let mut coeffs = [(0.0_f64, 0.0_f64); 8];
+        let terms = amplitude.len().min(coeffs.len());
+        for (m, coeff) in coeffs.iter_mut().enumerate().take(terms) {
+            let a: f64 = StandardNormal.sample(rng);
+            let b: f64 = StandardNormal.sample(rng);
+            *coeff = (a * amplitude[m], b * amplitude[m]);
+        }
+        for k in 0..n {
+            let mut x = 0.0;
+            for (m, &(a, b)) in coeffs.iter().enumerate().take(terms) {
+                let angle = std::f64::consts::TAU * (m * k) as f64 / n as f64;
+                x += a * angle.cos() + b * angle.sin();
+            }
+            let i = k * TWIST_DIM + j;
+            out[i] = (mean[i] + std[i] * x) as f32;
+        }
+    }
+}
+
+/// iCEM's update: elites' mean and standard deviation, blended with the previous ones by
+/// `momentum`.
+fn update_distribution(elites: &[Elite], momentum: f64, mean: &mut [f64], std: &mut [f64]) {
+    if elites.is_empty() {
+        return;
+    }
+    let k = elites.len() as f64;
+    for i in 0..mean.len() {
+        let m = elites.iter().map(|e| f64::from(e.weights[i])).sum::<f64>() / k;
+        let v = elites
+            .iter()
+            .map(|e| (f64::from(e.weights[i]) - m).powi(2))
+            .sum::<f64>()
+            / k;
+        mean[i] = momentum * mean[i] + (1.0 - momentum) * m;
+        std[i] = momentum * std[i] + (1.0 - momentum) * v.sqrt();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// Slip is predicted at step k when the speed of the plan at step k exceeds `limit`.
+    /// The minimal-deviation feasible answer slows the plan to `limit` where the reference
+    /// is faster.
+    struct SpeedLimit {
+        limit: f32,
+        calls: usize,
+    }
+
+    impl SlipEvaluator for SpeedLimit {
+        fn evaluate(&mut self, plans: &[f32], count: usize, slip: &mut [f32]) -> Result<()> {
+            self.calls += 1;
+            for (i, row) in plans.chunks_exact(TWIST_DIM).enumerate().take(count * 10) {
+                let speed = (row[0] * row[0] + row[1] * row[1] + row[2] * row[2]).sqrt();
+                slip[i] = if speed > self.limit { 0.9 } else { 0.1 };
+            }
+            Ok(())
+        }
+    }
+
+    fn constant_reference(speed: f32) -> Vec<f32> {
+        (0..10)
+            .flat_map(|_| [speed, 0.0, 0.0, 0.0, 0.0, 0.0])
+            .collect()
+    }
+
+    #[test]
+    fn finds_the_minimal_speed_reduction() -> std::result::Result<(), SlipMpcError> {
+        // Reference 0.30 m/s everywhere; slip above 0.25 m/s. Minimal deviation: ρ_v residual
+        // of −0.05 on every step, ‖ζ‖² = 10 · 0.05² = 0.025.
+        let basis = GaussianBasis::default();
+        let config = OptimiserConfig {
+            samples: 128,
+            iterations: 6,
+            elites: 12,
+            lower: [-1.0; 6],
+            upper: [1.0; 6],
+            ..OptimiserConfig::default()
+        };
+        let mut opt = Optimiser::new(&basis, config)?;
+        let mut eval = SpeedLimit {
+            limit: 0.25,
+            calls: 0,
+        };
+        let reference = constant_reference(0.3);
+        let observed = [0.3, 0.0, 0.0, 0.0, 0.0, 0.0];
+        let mut solution = opt.optimise(&mut eval, &reference, &observed)?;
+        // Warm-started steps refine it further.
+        for _ in 0..4 {
+            solution = opt.optimise(&mut eval, &reference, &observed)?;
+        }
+        assert!(solution.feasible);
+        assert_eq!(eval.calls, 5 * 6);
+        assert!(
+            solution.objective < 0.025 * 1.3,
+            "objective {} {:?}",
+            solution.objective,
+            solution.weights
+        );
+        for row in solution.plan.chunks_exact(6) {
+            let speed = (row[0] * row[0] + row[1] * row[1] + row[2] * row[2]).sqrt();
+            assert!(speed <= 0.25 + 1e-6 && speed > 0.2, "speed {speed}");
+        }
+        Ok(())
+    }
+
+    #[test]
+    fn same_seed_same_result_and_reset_replays() -> std::result::Result<(), SlipMpcError> {
+        let basis = GaussianBasis::default();
+        let run = |opt: &mut Optimiser| -> std::result::Result<Vec<Solution>, SlipMpcError> {
+            let mut eval = SpeedLimit {
+                limit: 0.2,
+                calls: 0,
+            };
+            let reference = constant_reference(0.3);
+            (0..3)
+                .map(|_| opt.optimise(&mut eval, &reference, &[0.3, 0.0, 0.0, 0.0, 0.0, 0.0]))
+                .collect()
+        };
+        let mut a = Optimiser::new(&basis, OptimiserConfig::default())?;
+        let mut b = Optimiser::new(&basis, OptimiserConfig::default())?;
+        let first = run(&mut a)?;
+        assert_eq!(first, run(&mut b)?);
+        a.reset();
+        assert_eq!(first, run(&mut a)?);
+        let mut other = Optimiser::new(
+            &basis,
+            OptimiserConfig {
+                seed: 7,
+                ..OptimiserConfig::default()
+            },
+        )?;
+        assert_ne!(first, run(&mut other)?);
+        Ok(())
+    }
+
+    #[test]
+    fn shift_advances_the_residual_one_step() {
+        let basis = GaussianBasis::new(5, 10, 0.02);
+        let Ok(basis) = basis else {
+            unreachable!("valid basis")
+        };
+        let s = shift_matrix(&basis);
+        // A residual that is constant in time stays constant (columns of Φ sum to 1).
+        let n = 5;
+        for a in 0..n {
+            let row_sum: f64 = (0..n).map(|b| s[a * n + b]).sum();
+            assert!((row_sum - 1.0).abs() < 1e-6, "row {a}: {row_sum}");
+        }
+    }
+
+    #[test]
+    fn coloured_noise_has_unit_variance() {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(3);
+        for beta in [0.0, 2.0] {
+            let amp = noise_amplitudes(3, beta);
+            let mut out = vec![0.0_f32; 18];
+            let mut sum_sq = [0.0_f64; 18];
+            let trials = 4000;
+            for _ in 0..trials {
+                sample_coloured(&mut rng, &amp, 3, &[0.0; 18], &[1.0; 18], &mut out);
+                for (s, &v) in sum_sq.iter_mut().zip(&out) {
+                    *s += f64::from(v).powi(2);
+                }
+            }
+            for s in sum_sq {
+                let var = s / f64::from(trials);
+                assert!((var - 1.0).abs() < 0.1, "beta {beta}: variance {var}");
+            }
+        }
+    }
+
+    #[test]
+    fn rejects_bad_config() {
+        let basis = GaussianBasis::default();
+        let bad = [
+            OptimiserConfig {
+                samples: 0,
+                ..OptimiserConfig::default()
+            },
+            OptimiserConfig {
+                elites: 100,
+                ..OptimiserConfig::default()
+            },
+            OptimiserConfig {
+                threshold: 0.0,
+                ..OptimiserConfig::default()
+            },
+            OptimiserConfig {
+                shrink: 0.5,
+                ..OptimiserConfig::default()
+            },
+            OptimiserConfig {
+                lower: [0.1; 6],
+                ..OptimiserConfig::default()
+            },
+            OptimiserConfig {
+                initial_std: [f64::NAN; 6],
+                ..OptimiserConfig::default()
+            },
+        ];
+        for config in bad {
+            assert!(matches!(
+                Optimiser::new(&basis, config),
+                Err(SlipMpcError::InvalidParameter { .. })
+            ));
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(24))]
+        #[test]
+        fn plans_always_respect_the_bounds(
+            reference in prop::collection::vec(-0.5_f32..0.5, 60),
+            observed in prop::array::uniform6(-0.5_f32..0.5),
+            limit in 0.05_f32..0.6,
+            seed in any::<u64>(),
+        ) {
+            let basis = GaussianBasis::default();
+            let config = OptimiserConfig { seed, samples: 32, elites: 4, ..OptimiserConfig::default() };
+            let mut opt = Optimiser::new(&basis, config).map_err(|e| TestCaseError::fail(e.to_string()))?;
+            let mut eval = SpeedLimit { limit, calls: 0 };
+            let s = opt.optimise(&mut eval, &reference, &observed).map_err(|e| TestCaseError::fail(e.to_string()))?;
+            prop_assert!(opt.bounds().holds(&s.plan, &observed, 1e-5));
+            prop_assert!(s.plan.iter().all(|v| v.is_finite()));
+            // The reported feasibility is the evaluator's verdict on the returned plan.
+            let mut check = vec![0.0; 10];
+            eval.evaluate(&s.plan, 1, &mut check).map_err(|e| TestCaseError::fail(e.to_string()))?;
+            prop_assert_eq!(check.iter().all(|&p| p < 0.5), s.feasible);
+            prop_assert_eq!(&check, &s.slip_prob);
+        }
+    }
+}
