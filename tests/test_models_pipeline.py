@@ -126,7 +126,7 @@ def test_export_and_evaluate_trained_models(run_dir: Path, dataset: Path, tmp_pa
     argv = ["--data", str(dataset), "--onnx-dir", str(onnx_dir), "--out", str(out)]
     argv += ["--markdown", str(md), "--split", str(run_dir / "split.json")]
     assert evaluate_main(argv) == 0
-    res = json.loads(out.read_text())
+    res = json.loads(out.read_text())["thresholds"]["0.5"]
     split = json.loads((run_dir / "split.json").read_text())
     assert res["objects"], "no objects evaluated"
     for r in res["objects"].values():

@@ -255,7 +255,13 @@ def evaluate_main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--actp", type=Path, help="ACTP file (default ONNX_DIR/actpSUFFIX.onnx)")
     p.add_argument("--classifier", type=Path, help="classifier file (default ...)")
     p.add_argument("--split", type=Path, help="split.json of the training run")
-    p.add_argument("--threshold", type=float, default=0.5)
+    p.add_argument(
+        "--threshold",
+        type=float,
+        nargs="+",
+        default=None,
+        help="slip probability threshold(s) [0.5 and the model's calibrated recall-0.9 one]",
+    )
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--out", type=Path, default=None, help="JSON output [stdout summary only]")
     p.add_argument("--markdown", type=Path, default=None, help="markdown table output")
@@ -263,12 +269,23 @@ def evaluate_main(argv: Sequence[str] | None = None) -> int:
     actp = a.actp or a.onnx_dir / f"actp{a.suffix}.onnx"
     clf = a.classifier or a.onnx_dir / f"slip_classifier{a.suffix}.onnx"
     split = json.loads(a.split.read_text()) if a.split else None
-    res = evaluate_models(actp, clf, load_trials(a.data), split, a.threshold, a.threads)
-    res["data_files"] = [str(d) for d in a.data]
-    md = markdown_table(res)
+    thresholds = a.threshold
+    if thresholds is None:
+        thresholds = [0.5]
+        cal = metadata(load_session(clf, "slip_classifier")).get("slip_threshold_recall90")
+        if cal is not None and float(cal) != 0.5:
+            thresholds.append(float(cal))
+    trials = load_trials(a.data)
+    results = {}
+    md = ""
+    for th in thresholds:
+        res = evaluate_models(actp, clf, trials, split, th, a.threads)
+        res["data_files"] = [str(d) for d in a.data]
+        results[f"{th:g}"] = res
+        md += f"### Slip threshold {th:g}\n\n" + markdown_table(res) + "\n"
     if a.out:
         a.out.parent.mkdir(parents=True, exist_ok=True)
-        a.out.write_text(json.dumps(res, indent=1))
+        a.out.write_text(json.dumps({"thresholds": results}, indent=1))
     if a.markdown:
         a.markdown.parent.mkdir(parents=True, exist_ok=True)
         a.markdown.write_text(md)

@@ -329,7 +329,8 @@ def export_main(argv: Sequence[str] | None = None) -> int:
         actp_path = a.actp or a.run / "actp.pt"
         clf_path = a.classifier or a.run / "classifier.pt"
         actp, meta = load_model(actp_path, "actp")
-        clf, _ = load_model(clf_path, "slip_classifier")
+        clf, clf_meta = load_model(clf_path, "slip_classifier")
+        meta = {**meta, **clf_meta}
         windows = None
         if a.data is not None:
             from .data import load_trials

@@ -38,7 +38,7 @@ from slipmpc import InputError
 from .actp import ACTP, ACTPConfig
 from .checkpoint import save_model
 from .classifier import ClassifierConfig, SlipClassifier, slip_loss
-from .metrics import horizon_metrics
+from .metrics import horizon_metrics, prf
 from .normalisation import fit_normalisation
 from .windows import Split, Trial, Windows, make_windows, split_trials
 
@@ -263,6 +263,32 @@ def classify(clf: SlipClassifier, frames: np.ndarray, batch: int = 2048) -> np.n
     )
 
 
+RECALL_TARGET = 0.9
+"""Recall the calibrated operating threshold aims for (slip anywhere in the horizon)."""
+
+
+def recall_threshold(
+    prob: np.ndarray, target: np.ndarray, recall: float = RECALL_TARGET
+) -> dict[str, float | None]:
+    """Largest probability threshold whose "slip anywhere in the horizon" recall on
+    [N, h] validation probabilities reaches ``recall`` (grid step 0.01), with its P/R/F1."""
+    anywhere_t = np.asarray(target, dtype=bool).any(axis=1)
+    best: dict[str, float | None] = {
+        "threshold": 0.01,
+        "precision": None,
+        "recall": None,
+        "f1": None,
+    }
+    for th in np.arange(0.99, 0.0, -0.01):
+        m = prf((prob >= th).any(axis=1), anywhere_t)
+        if m["recall"] is not None and m["recall"] >= recall:
+            return {
+                "threshold": round(float(th), 2),
+                **{k: m[k] for k in ("precision", "recall", "f1")},
+            }  # type: ignore[misc]
+    return best
+
+
 def data_summary(split: Split, windows: dict[str, Windows]) -> dict[str, Any]:
     """Trial/window/slip counts per split part and object."""
     out: dict[str, Any] = {}
@@ -418,8 +444,12 @@ def train_models(
         resume,
         extra_val=clf_extra,
     )
-    save_model(out / "classifier.pt", clf, meta)
     final = clf_extra(clf)
+    operating = recall_threshold(classify(clf, pred_v), wv.slip_target, RECALL_TARGET)
+    final["threshold_recall90"] = operating
+    save_model(
+        out / "classifier.pt", clf, {**meta, "slip_threshold_recall90": operating["threshold"]}
+    )
     metrics = {
         "config": cfg.to_dict(),
         "data": {**(data_info or {}), **summary},
