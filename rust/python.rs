@@ -19,7 +19,9 @@ use std::path::PathBuf;
 
 use crate::controller::{ProactiveController, StepResult};
 use crate::error::format_shape;
-use crate::inference::{CONTEXT, ContractSlipModel, SplitSlipModel, TACTILE_DIM, load_runtime};
+use crate::inference::{
+    CONTEXT, ContractSlipModel, ReactiveSlipModel, SplitSlipModel, TACTILE_DIM, load_runtime,
+};
 use crate::optimiser::OptimiserConfig;
 use crate::{
     AccelerationBounds, GaussianBasis, Modulator, Real, SlipMpcError, TWIST_DIM, spherical,
@@ -596,11 +598,8 @@ fn parse_config(config: Option<&Bound<'_, PyDict>>) -> PyResult<(OptimiserConfig
             _ => {
                 return Err(SlipMpcError::parameter(
                     "config",
-                    format!(
-                        "unknown key {key:?}; valid keys: {}",
-                        CONFIG_KEYS.join(", ")
-                    ),
-                    key.clone(),
+                    format!("valid keys are {}", CONFIG_KEYS.join(", ")),
+                    format!("unknown key {key:?}"),
                 )
                 .into());
             }
@@ -618,6 +617,7 @@ fn parse_config(config: Option<&Bound<'_, PyDict>>) -> PyResult<(OptimiserConfig
 enum AnyController {
     Split(ProactiveController<SplitSlipModel>),
     Contract(ProactiveController<ContractSlipModel>),
+    Reactive(ProactiveController<ReactiveSlipModel>),
 }
 
 /// The compiled controller (use `slipmpc.ProactiveController`, which finds the models and the
@@ -641,7 +641,8 @@ fn f32_input(what: &str, obj: &Bound<'_, PyAny>, shape: &[usize]) -> PyResult<Ve
 #[pymethods]
 impl PyControllerCore {
     /// `mode` "split": `model_a` = actp_encode.onnx, `model_b` = actp_rollout_slip.onnx;
-    /// "contract": `model_a` = actp.onnx, `model_b` = slip_classifier.onnx.
+    /// "contract": `model_a` = actp.onnx, `model_b` = slip_classifier.onnx;
+    /// "reactive": `model_a` = slip_classifier.onnx (`model_b` unused).
     #[new]
     #[pyo3(signature = (runtime_library, mode, model_a, model_b, threads = 1, config = None))]
     fn new(
@@ -674,9 +675,14 @@ impl PyControllerCore {
                     &b2,
                     c2,
                 )?)),
+                "reactive" => Ok(AnyController::Reactive(ProactiveController::new(
+                    ReactiveSlipModel::load(env, &model_a, horizon, threads)?,
+                    &b2,
+                    c2,
+                )?)),
                 other => Err(SlipMpcError::parameter(
                     "mode",
-                    "must be \"split\" or \"contract\"",
+                    "must be \"split\", \"contract\" or \"reactive\"",
                     other,
                 )),
             }
@@ -706,6 +712,7 @@ impl PyControllerCore {
         let result = py.detach(move || match inner {
             AnyController::Split(c) => c.step(&tactile, &robot, &reference, &observed),
             AnyController::Contract(c) => c.step(&tactile, &robot, &reference, &observed),
+            AnyController::Reactive(c) => c.step(&tactile, &robot, &reference, &observed),
         })?;
         Ok(PyStepResult {
             inner: result,
@@ -718,15 +725,17 @@ impl PyControllerCore {
         match &mut self.inner {
             AnyController::Split(c) => c.reset(),
             AnyController::Contract(c) => c.reset(),
+            AnyController::Reactive(c) => c.reset(),
         }
     }
 
-    /// "split" or "contract".
+    /// "split", "contract" or "reactive".
     #[getter]
     fn mode(&self) -> &'static str {
         match self.inner {
             AnyController::Split(_) => "split",
             AnyController::Contract(_) => "contract",
+            AnyController::Reactive(_) => "reactive",
         }
     }
 

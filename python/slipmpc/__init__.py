@@ -30,7 +30,7 @@ from slipmpc._core import (
     spherical_to_twist,
     twist_to_spherical,
 )
-from slipmpc.control import ProactiveController
+from slipmpc.control import ProactiveController, ReactiveTrajectoryController
 
 __all__ = [
     "DTypeError",
@@ -41,6 +41,7 @@ __all__ = [
     "OnnxRuntimeError",
     "ParameterError",
     "ProactiveController",
+    "ReactiveTrajectoryController",
     "ShapeError",
     "SlipMpcError",
     "StepResult",

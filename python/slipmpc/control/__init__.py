@@ -1,6 +1,17 @@
-"""Controllers: the proactive trajectory-modulation controller (Rust core)."""
+"""Controllers: proactive and reactive trajectory modulation (Rust core)."""
 
-from .proactive import ProactiveController, default_models_dir, model_files
+from .proactive import (
+    ProactiveController,
+    ReactiveTrajectoryController,
+    default_models_dir,
+    model_files,
+)
 from .runtime_library import onnxruntime_library
 
-__all__ = ["ProactiveController", "default_models_dir", "model_files", "onnxruntime_library"]
+__all__ = [
+    "ProactiveController",
+    "ReactiveTrajectoryController",
+    "default_models_dir",
+    "model_files",
+    "onnxruntime_library",
+]

@@ -139,7 +139,51 @@ class ProactiveController:
         self._core.reset()
 
     def __repr__(self) -> str:
-        return f"ProactiveController(mode={self.mode!r}, models={[p.name for p in self.models]})"
+        names = sorted({p.name for p in self.models})
+        return f"{type(self).__name__}(mode={self.mode!r}, models={names})"
 
 
-__all__ = ["ProactiveController", "StepResult", "default_models_dir", "model_files"]
+class ReactiveTrajectoryController(ProactiveController):
+    """Reactive trajectory modulation (the baseline of the paper's Table 1 comparison).
+
+    Slip is detected by the classifier on the *current* frames only, with no forward
+    prediction; once it is detected the same optimiser bends the reference by the least
+    amount that halves the hand's acceleration (see the Rust ``ReactiveSlipModel``), so it
+    reacts only after onset. Without detected slip the reference is executed unmodified.
+    """
+
+    @classmethod
+    def from_pretrained(
+        cls,
+        models_dir: str | Path | None = None,
+        threads: int = 1,
+        variant: str = "",
+        **config: Any,
+    ) -> ReactiveTrajectoryController:
+        """Load ``slip_classifier{_variant}.onnx`` from ``models_dir`` (default: shipped).
+
+        Accepts the same ``config`` keys as :meth:`ProactiveController.from_pretrained`.
+        """
+        if variant not in VARIANTS:
+            raise ModelFileError(f"unknown model variant {variant!r}; valid variants: {VARIANTS}")
+        root = default_models_dir() if models_dir is None else Path(models_dir)
+        suffix = f"_{variant}" if variant else ""
+        classifier = root / f"slip_classifier{suffix}.onnx"
+        core = ControllerCore(
+            str(onnxruntime_library()),
+            "reactive",
+            str(classifier),
+            str(classifier),
+            threads,
+            config,
+        )
+        return cls(core, (classifier, classifier))
+
+
+__all__ = [
+    "ProactiveController",
+    "ReactiveTrajectoryController",
+    "StepResult",
+    "default_models_dir",
+    "model_files",
+]

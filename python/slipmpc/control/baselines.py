@@ -1,0 +1,159 @@
+"""Baseline controllers: open loop, and reactive grip-force control on detected slip.
+
+* :class:`OpenLoopController` executes the reference as it is with a constant grip force
+  (Franka-like gripper).
+* :class:`GripForceController` executes the reference too, but holds the object with the
+  MHZ2-like gripper and, whenever the slip classifier detects slip on the *current* observed
+  frames (the last 10 frames of finger 0, read at the newest), raises the force command by
+  ``force_step`` N up to the gripper's limit. The applied force follows the command with the
+  gripper's dead time, lag and rate limit (:mod:`slipmpc.sim.gripper`). The force is never
+  lowered during a trial (lowering it after a detected slip invites the next one).
+
+Slip detection runs ``slip_classifier.onnx`` with onnxruntime from Python
+(:class:`SlipDetector`).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from slipmpc.models.runtime import load_session, metadata, run
+from slipmpc.sim.env import DEFAULT_GRIP_FORCE
+from slipmpc.sim.gripper import GripperParams
+
+from .interface import Action, History, StepInfo, TrialInfo
+from .proactive import default_models_dir
+
+
+class SlipDetector:
+    """The slip classifier on observed frames (onnxruntime, one thread).
+
+    Args:
+        models_dir: directory holding ``slip_classifier.onnx`` (default: shipped models).
+        threads: onnxruntime intra-op threads.
+    """
+
+    def __init__(self, models_dir: str | Path | None = None, threads: int = 1) -> None:
+        root = default_models_dir() if models_dir is None else Path(models_dir)
+        self.path = root / "slip_classifier.onnx"
+        self._sess = load_session(self.path, "slip_classifier", threads)
+        self.metadata: dict[str, str] = metadata(self._sess)
+
+    @property
+    def calibrated_threshold(self) -> float | None:
+        """The exporter's recall-0.9 operating threshold, if the model carries one."""
+        v = self.metadata.get("slip_threshold_recall90")
+        return None if v is None else float(v)
+
+    def probability(self, frames: NDArray[np.float32]) -> float:
+        """Slip probability at the newest of ``frames`` [T, 48] (finger 0, N)."""
+        out = run(self._sess, {"tactile": frames[None]})[0]
+        return float(out[0, -1])
+
+
+class OpenLoopController:
+    """The reference as it is, constant grip force (Franka-like gripper).
+
+    Args:
+        grip_force: constant grip force per finger, N.
+    """
+
+    name = "open-loop"
+    gripper = "franka"
+
+    def __init__(self, grip_force: float = DEFAULT_GRIP_FORCE) -> None:
+        self.grip_force = float(grip_force)
+
+    def reset(self, info: TrialInfo) -> None:
+        """Nothing to forget."""
+
+    def act(self, history: History) -> Action:
+        """``reference[t]`` (zeros past the end)."""
+        twist = history.reference_window(1)[0].astype(np.float64)
+        return Action(twist, None, StepInfo())
+
+
+@dataclass(frozen=True)
+class GripForceConfig:
+    """Settings of the reactive grip-force baseline.
+
+    Attributes:
+        force_step: N per finger added to the force command at each control step with
+            detected slip.
+        threshold: slip probability at or above which slip is detected.
+        initial_force: grip force per finger at the start, N (same as the other
+            controllers' constant force, so that all start from the same grasp).
+        max_force: largest force command, N (the gripper's limit).
+    """
+
+    force_step: float = 4.0
+    threshold: float = 0.5
+    initial_force: float = DEFAULT_GRIP_FORCE
+    max_force: float = GripperParams().max_force
+
+    def __post_init__(self) -> None:
+        if not (self.force_step > 0.0 and 0.0 < self.threshold < 1.0):
+            raise ValueError(
+                f"GripForceConfig needs force_step > 0 and 0 < threshold < 1, got {self}"
+            )
+        if not 0.0 < self.initial_force <= self.max_force:
+            raise ValueError(f"GripForceConfig needs 0 < initial_force <= max_force, got {self}")
+
+
+class GripForceController:
+    """Reactive grip-force control (MHZ2-like gripper) on slip detected in current frames.
+
+    Args:
+        detector: the slip classifier.
+        config: force step, threshold and limits.
+    """
+
+    name = "grip-force"
+    gripper = "mhz2"
+
+    def __init__(self, detector: SlipDetector, config: GripForceConfig | None = None) -> None:
+        self.detector = detector
+        self.config = config or GripForceConfig()
+        self.grip_force = self.config.initial_force
+        self._command = self.grip_force
+
+    def reset(self, info: TrialInfo) -> None:
+        """Back to the initial force command."""
+        self._command = self.config.initial_force
+
+    def act(self, history: History) -> Action:
+        """Reference twist; force command raised by ``force_step`` when slip is detected."""
+        t0 = time.perf_counter()
+        p = self.detector.probability(history.tactile_context())
+        detected = p >= self.config.threshold
+        force: float | None = None
+        if detected and self._command < self.config.max_force:
+            self._command = min(self.config.max_force, self._command + self.config.force_step)
+            force = self._command
+        elapsed = (time.perf_counter() - t0) * 1e3
+        twist = history.reference_window(1)[0].astype(np.float64)
+        info = StepInfo(slip_now=p, detected=detected, elapsed_ms=elapsed)
+        return Action(twist, force, info)
+
+    def describe(self) -> dict[str, Any]:
+        """The settings, for result files."""
+        return {
+            "force_step": self.config.force_step,
+            "threshold": self.config.threshold,
+            "initial_force": self.config.initial_force,
+            "max_force": self.config.max_force,
+        }
+
+
+__all__ = [
+    "GripForceConfig",
+    "GripForceController",
+    "OpenLoopController",
+    "SlipDetector",
+]

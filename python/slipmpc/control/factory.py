@@ -1,0 +1,103 @@
+"""The four controllers by name, with the settings chosen on the training objects.
+
+``make_controller("proactive", models_dir=...)`` etc. The tuned defaults below come from
+the grids run by ``slipmpc experiment tune`` on *training* objects only (results in
+``docs/results/tuning/``); test objects were never used to choose them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from slipmpc.sim.env import DEFAULT_GRIP_FORCE
+
+from .baselines import GripForceConfig, GripForceController, OpenLoopController, SlipDetector
+from .interface import Controller
+from .proactive import ProactiveController, ReactiveTrajectoryController
+from .trajectory import TrajectoryModulationController
+
+CONTROLLERS: tuple[str, ...] = ("open-loop", "grip-force", "reactive-traj", "proactive")
+"""Registry names, in the order tables list them."""
+
+LABELS: dict[str, str] = {
+    "open-loop": "Open loop (reference)",
+    "grip-force": "Grip force slip control (reactive)",
+    "reactive-traj": "Trajectory modulation (reactive)",
+    "proactive": "Trajectory modulation slip control (proactive)",
+}
+
+#: Optimiser settings of the trajectory controllers chosen on training objects: per-step twist
+#: change bounds that keep every reference motion feasible (its largest change per 50 ms is
+#: 0.112 m/s and 0.32 rad/s) and leave room to bend it.
+TRAJECTORY_CONFIG: dict[str, Any] = {
+    "lower": [-0.15, -0.15, -0.15, -0.4, -0.4, -0.4],
+    "upper": [0.15, 0.15, 0.15, 0.4, 0.4, 0.4],
+    "threshold": 0.5,
+}
+#: Reactive grip-force settings chosen on training objects.
+GRIP_FORCE_CONFIG: dict[str, float] = {"force_step": 4.0, "threshold": 0.5}
+
+
+@dataclass(frozen=True)
+class ControllerSettings:
+    """How to build a controller.
+
+    Attributes:
+        models_dir: directory of the ONNX models (None: the shipped ones).
+        threads: onnxruntime intra-op threads.
+        grip_force: constant (or initial) grip force per finger, N.
+        trajectory: optimiser config overrides for ``proactive`` / ``reactive-traj``.
+        grip: :class:`GripForceConfig` overrides for ``grip-force``.
+    """
+
+    models_dir: str | None = None
+    threads: int = 1
+    grip_force: float = DEFAULT_GRIP_FORCE
+    trajectory: dict[str, Any] = field(default_factory=dict)
+    grip: dict[str, float] = field(default_factory=dict)
+
+
+def check_controller(name: str) -> str:
+    """The registry name, or ValueError listing the valid ones."""
+    key = name.strip().lower().replace("_", "-")
+    if key not in CONTROLLERS:
+        raise ValueError(f"unknown controller {name!r}; valid controllers: {list(CONTROLLERS)}")
+    return key
+
+
+def make_controller(name: str, settings: ControllerSettings | None = None) -> Controller:
+    """Build controller ``name`` (one of :data:`CONTROLLERS`).
+
+    Raises:
+        ValueError: unknown name (lists the valid ones) or bad settings.
+        ModelFileError: models missing.
+    """
+    key = check_controller(name)
+    s = settings or ControllerSettings()
+    models = None if s.models_dir is None else Path(s.models_dir)
+    if key == "open-loop":
+        return OpenLoopController(s.grip_force)
+    if key == "grip-force":
+        cfg = GripForceConfig(**{**GRIP_FORCE_CONFIG, "initial_force": s.grip_force, **s.grip})
+        return GripForceController(SlipDetector(models, s.threads), cfg)
+    config = {**TRAJECTORY_CONFIG, **s.trajectory}
+    if key == "proactive":
+        core: ProactiveController = ProactiveController.from_pretrained(
+            models, threads=s.threads, **config
+        )
+    else:
+        core = ReactiveTrajectoryController.from_pretrained(models, threads=s.threads, **config)
+    return TrajectoryModulationController(core, key, s.grip_force)
+
+
+__all__ = [
+    "CONTROLLERS",
+    "GRIP_FORCE_CONFIG",
+    "LABELS",
+    "TRAJECTORY_CONFIG",
+    "ControllerSettings",
+    "check_controller",
+    "make_controller",
+]

@@ -1,0 +1,77 @@
+"""Trajectory-modulation controllers (the Rust core) behind the :class:`Controller` interface.
+
+* ``proactive``: :class:`slipmpc.ProactiveController` — the forward model (ACTP) predicts the
+  tactile frames over the horizon for candidate plans, the classifier predicts slip on them,
+  and the optimiser bends the reference by the least amount that keeps predicted slip below
+  the threshold.
+* ``reactive-traj``: :class:`slipmpc.ReactiveTrajectoryController` — slip from the current
+  frames only (classifier), the same optimiser bends the reference after onset.
+
+Both hold the object with the Franka-like gripper at a constant force.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from slipmpc.sim.env import DEFAULT_GRIP_FORCE
+
+from .interface import Action, History, StepInfo, TrialInfo
+from .proactive import ProactiveController, ReactiveTrajectoryController
+
+
+class TrajectoryModulationController:
+    """Receding-horizon trajectory modulation with a Rust controller core.
+
+    Args:
+        core: a loaded :class:`ProactiveController` or :class:`ReactiveTrajectoryController`.
+        name: registry name (``proactive`` or ``reactive-traj``).
+        grip_force: constant grip force per finger, N.
+    """
+
+    gripper = "franka"
+
+    def __init__(
+        self,
+        core: ProactiveController | ReactiveTrajectoryController,
+        name: str,
+        grip_force: float = DEFAULT_GRIP_FORCE,
+    ) -> None:
+        self.core = core
+        self.name = name
+        self.grip_force = float(grip_force)
+
+    def reset(self, info: TrialInfo) -> None:
+        """Forget the warm start and re-seed the sampler."""
+        self.core.reset()
+
+    def act(self, history: History) -> Action:
+        """One receding-horizon step: the first twist of the optimised plan."""
+        res = self.core.step(
+            history.tactile_context(),
+            history.robot_context(),
+            history.reference_window(),
+            history.current.twist.astype(np.float32),
+        )
+        slip = np.asarray(res.slip_prob, dtype=np.float32)
+        info = StepInfo(
+            slip_pred=slip,
+            detected=bool(res.optimised),
+            rov=float(res.rov),
+            iterations=int(res.iterations),
+            evaluations=int(res.evaluations),
+            feasible=bool(res.feasible),
+            optimised=bool(res.optimised),
+            elapsed_ms=float(res.elapsed_ms),
+            plan=np.asarray(res.plan, dtype=np.float32),
+        )
+        return Action(np.asarray(res.command, dtype=np.float64), None, info)
+
+    def describe(self) -> dict[str, Any]:
+        """The optimiser settings, for result files."""
+        return {"grip_force": self.grip_force, **self.core.config}
+
+
+__all__ = ["TrajectoryModulationController"]

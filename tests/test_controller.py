@@ -1,0 +1,227 @@
+"""The Rust controller against onnxruntime called from Python, on models exported by the
+project's own export code; determinism; bad inputs and missing or malformed models."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import onnxruntime as ort
+import pytest
+
+import slipmpc
+from slipmpc import (
+    ModelFileError,
+    NonFiniteError,
+    OnnxRuntimeError,
+    ParameterError,
+    ProactiveController,
+    ReactiveTrajectoryController,
+    ShapeError,
+)
+from slipmpc.models.export import export_random
+
+STATE = ("lstm1_h", "lstm1_c", "lstm2_h", "lstm2_c", "last_tactile", "robot_state")
+
+
+@pytest.fixture(scope="module")
+def models(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("models")
+    export_random(out, hidden=32, seed=3)
+    return out
+
+
+@pytest.fixture(scope="module")
+def contract_models(models: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("contract")
+    for name in ("actp.onnx", "slip_classifier.onnx"):
+        shutil.copy(models / name, out / name)
+    return out
+
+
+def inputs(seed: int = 0) -> tuple[np.ndarray, ...]:
+    rng = np.random.default_rng(seed)
+    tactile = rng.normal(scale=0.5, size=(10, 48)).astype(np.float32)
+    robot = rng.normal(scale=0.05, size=(10, 6)).astype(np.float32)
+    reference = np.tile(np.array([0.3, 0.1, 0.0, 0.0, 0.0, 0.2], np.float32), (10, 1))
+    observed = robot[-1].copy()
+    return tactile, robot, reference, observed
+
+
+def session(path: Path) -> ort.InferenceSession:
+    return ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+
+
+def python_slip(models: Path, tactile, robot, plans: np.ndarray) -> np.ndarray:
+    """Slip probabilities [N, 10] of plans [N, 10, 6] through the contract graphs."""
+    n = plans.shape[0]
+    pred = session(models / "actp.onnx").run(
+        ["tactile_pred"],
+        {
+            "tactile_context": np.repeat(tactile[None], n, 0),
+            "robot_context": np.repeat(robot[None], n, 0),
+            "actions": plans.astype(np.float32),
+        },
+    )[0]
+    return session(models / "slip_classifier.onnx").run(["slip_prob"], {"tactile": pred})[0]
+
+
+def python_split_slip(models: Path, tactile, robot, plans: np.ndarray) -> np.ndarray:
+    state = session(models / "actp_encode.onnx").run(
+        list(STATE), {"tactile_context": tactile[None], "robot_context": robot[None]}
+    )
+    feeds = dict(zip(STATE, state, strict=True)) | {"actions": plans.astype(np.float32)}
+    return session(models / "actp_rollout_slip.onnx").run(["slip_prob"], feeds)[0]
+
+
+def test_fast_path_agrees_with_onnxruntime_from_python(models: Path, contract_models: Path):
+    tactile, robot, reference, observed = inputs()
+    split = ProactiveController.from_pretrained(models, threshold=1.0)
+    contract = ProactiveController.from_pretrained(contract_models, threshold=1.0)
+    assert (split.mode, contract.mode) == ("split", "contract")
+    a = split.step(tactile, robot, reference, observed)
+    b = contract.step(tactile, robot, reference, observed)
+    assert not a.optimised
+    assert a.feasible
+    assert a.evaluations == 1
+    # The executed plan is the reference projected onto the default bounds from `observed`.
+    expected_plan = slipmpc.project_acceleration(
+        reference, observed, split.config["lower"], split.config["upper"]
+    )
+    np.testing.assert_allclose(a.plan, expected_plan, atol=1e-6)
+    np.testing.assert_array_equal(a.command, a.plan[0])
+    reference_py = python_slip(models, tactile, robot, a.plan[None])[0]
+    np.testing.assert_allclose(a.slip_prob, reference_py, atol=1e-5)
+    np.testing.assert_allclose(b.slip_prob, reference_py, atol=1e-5)
+    np.testing.assert_allclose(
+        python_split_slip(models, tactile, robot, a.plan[None])[0], reference_py, atol=1e-5
+    )
+
+
+def test_full_optimisation_is_consistent_and_bounded(models: Path):
+    tactile, robot, reference, observed = inputs(1)
+    # A threshold below the random model's output forces the full search.
+    ctl = ProactiveController.from_pretrained(models, threshold=0.05, samples=32, elites=4)
+    r = ctl.step(tactile, robot, reference, observed)
+    assert r.optimised
+    assert r.iterations == 3
+    assert r.evaluations == 1 + 32 + 21 + 14
+    assert r.plan.shape == (10, 6)
+    assert r.slip_prob.shape == (10,)
+    assert r.elapsed_ms > 0
+    assert r.rov >= 0
+    # The reported probabilities are the model's for the returned plan, and so is feasibility.
+    np.testing.assert_allclose(
+        r.slip_prob, python_slip(models, tactile, robot, r.plan[None])[0], atol=1e-5
+    )
+    assert r.feasible == bool(np.all(r.slip_prob < 0.05))
+    steps = np.diff(np.vstack([observed, r.plan]), axis=0)
+    assert np.all(steps >= np.array(ctl.config["lower"]) - 1e-6)
+    assert np.all(steps <= np.array(ctl.config["upper"]) + 1e-6)
+
+
+def test_same_seed_same_result_and_reset(models: Path):
+    tactile, robot, reference, observed = inputs(2)
+
+    def run(ctl: ProactiveController) -> list[np.ndarray]:
+        return [ctl.step(tactile, robot, reference, observed).plan for _ in range(3)]
+
+    a = ProactiveController.from_pretrained(models, threshold=0.05, seed=11)
+    b = ProactiveController.from_pretrained(models, threshold=0.05, seed=11)
+    first = run(a)
+    for x, y in zip(first, run(b), strict=True):
+        np.testing.assert_array_equal(x, y)
+    a.reset()
+    for x, y in zip(first, run(a), strict=True):
+        np.testing.assert_array_equal(x, y)
+    c = ProactiveController.from_pretrained(models, threshold=0.05, seed=12)
+    assert not np.array_equal(run(c)[0], first[0])
+
+
+def test_reactive_controller_acts_only_on_detected_slip(models: Path):
+    tactile, robot, reference, observed = inputs(3)
+    prob_now = session(models / "slip_classifier.onnx").run(
+        ["slip_prob"], {"tactile": tactile[None]}
+    )[0][0, -1]
+    threshold = min(1.0, prob_now + 0.1)
+    calm = ReactiveTrajectoryController.from_pretrained(models, threshold=threshold)
+    r = calm.step(tactile, robot, reference, observed)
+    assert not r.optimised
+    assert r.feasible
+    # Steps that keep accelerating carry the current slip probability, the others 0.
+    assert set(np.unique(r.slip_prob)) <= {0.0, np.float32(prob_now)}
+    alarmed = ReactiveTrajectoryController.from_pretrained(models, threshold=prob_now / 2)
+    r = alarmed.step(tactile, robot, reference, observed)
+    assert r.optimised
+    assert alarmed.mode == "reactive"
+
+
+def test_config_round_trip_and_bad_config(models: Path):
+    ctl = ProactiveController.from_pretrained(models, samples=40, lower=-0.02, upper=[0.03] * 6)
+    cfg = ctl.config
+    assert cfg["samples"] == 40
+    assert cfg["lower"] == [-0.02] * 6
+    assert cfg["upper"] == [0.03] * 6
+    assert cfg["horizon"] == 10
+    with pytest.raises(
+        ParameterError, match=r"config: valid keys are samples, .*, got unknown key \"sample\""
+    ):
+        ProactiveController.from_pretrained(models, sample=3)
+    with pytest.raises(ParameterError, match="elites"):
+        ProactiveController.from_pretrained(models, samples=4, elites=8)
+    with pytest.raises(ParameterError, match="lb"):
+        ProactiveController.from_pretrained(models, lower=0.1)
+    with pytest.raises(ParameterError, match="threads"):
+        ProactiveController.from_pretrained(models, threads=0)
+    with pytest.raises(ParameterError, match="horizon"):
+        ProactiveController.from_pretrained(models, horizon=8)
+
+
+def test_bad_step_inputs(models: Path):
+    ctl = ProactiveController.from_pretrained(models)
+    tactile, robot, reference, observed = inputs()
+    with pytest.raises(
+        ShapeError, match=r"tactile_context: expected shape \[10, 48\], got \[10, 47\]"
+    ):
+        ctl.step(tactile[:, :47], robot, reference, observed)
+    with pytest.raises(ShapeError, match="robot_context"):
+        ctl.step(tactile, robot[:9], reference, observed)
+    with pytest.raises(ShapeError, match=r"reference: expected shape \[10, 6\]"):
+        ctl.step(tactile, robot, reference[:5], observed)
+    with pytest.raises(ShapeError, match="observed"):
+        ctl.step(tactile, robot, reference, observed[:3])
+    bad = tactile.copy()
+    bad[2, 5] = np.nan
+    with pytest.raises(NonFiniteError, match=r"tactile_context: .*NaN at flat index 101"):
+        ctl.step(bad, robot, reference, observed)
+    with pytest.raises(slipmpc.DTypeError, match="int64"):
+        ctl.step(tactile, robot.astype(np.int64), reference, observed)
+    # float64 inputs are accepted (converted to the models' float32).
+    r = ctl.step(tactile.astype(np.float64), robot, reference.astype(np.float64), observed)
+    assert r.command.dtype == np.float32
+
+
+def test_missing_and_malformed_models(models: Path, tmp_path: Path, monkeypatch):
+    with pytest.raises(ModelFileError, match="does not exist"):
+        ProactiveController.from_pretrained(tmp_path / "nope")
+    with pytest.raises(ModelFileError, match=r"holds neither .*found: none"):
+        ProactiveController.from_pretrained(tmp_path)
+    with pytest.raises(ModelFileError, match="unknown model variant 'tiny'"):
+        ProactiveController.from_pretrained(models, variant="tiny")
+    (tmp_path / "actp_encode.onnx").write_bytes(b"not an onnx model")
+    shutil.copy(models / "actp_rollout_slip.onnx", tmp_path / "actp_rollout_slip.onnx")
+    with pytest.raises(ModelFileError, match=r"actp_encode\.onnx: ONNX Runtime cannot load it"):
+        ProactiveController.from_pretrained(tmp_path)
+    # A valid ONNX file with the wrong I/O contract.
+    shutil.copy(models / "slip_classifier.onnx", tmp_path / "actp_encode.onnx")
+    with pytest.raises(
+        ModelFileError,
+        match=r'inputs are \["tactile"\], expected \["tactile_context", "robot_context"\]',
+    ):
+        ProactiveController.from_pretrained(tmp_path)
+    with pytest.raises(ModelFileError, match="no such file"):
+        ReactiveTrajectoryController.from_pretrained(tmp_path)
+    monkeypatch.setenv("SLIPMPC_ORT_LIBRARY", str(tmp_path / "libonnxruntime.so.9"))
+    with pytest.raises(OnnxRuntimeError, match="not a file"):
+        ProactiveController.from_pretrained(models)
