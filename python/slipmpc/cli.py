@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 from collections.abc import Callable, Sequence
@@ -55,6 +56,147 @@ def _cmd_collect(args: argparse.Namespace) -> int:
         payload = {"path": str(res.path), "wall_time_s": res.wall_time, "stats": res.stats}
         Path(args.stats_json).write_text(json.dumps(payload, indent=1))
     return 0
+
+
+def _pose(text: str) -> tuple[float, float, float]:
+    """``x,y,z`` in metres → a 3-tuple (argparse type)."""
+    parts = [p.strip() for p in text.split(",")]
+    try:
+        vals = tuple(float(p) for p in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected a position 'x,y,z' in metres (e.g. 0.4,-0.3,0.3), got {text!r}"
+        ) from None
+    if len(vals) != 3 or not all(math.isfinite(v) for v in vals):
+        raise argparse.ArgumentTypeError(
+            f"expected three finite numbers 'x,y,z' in metres (e.g. 0.4,-0.3,0.3), got {text!r}"
+        )
+    return (vals[0], vals[1], vals[2])
+
+
+def _resolve_object(text: str) -> object:
+    """A catalogue name or a ``.toml`` file holding one user object."""
+    from slipmpc.sim.objects import get_object, load_objects_toml
+
+    if text.lower().endswith(".toml"):
+        objs = load_objects_toml(text)
+        if len(objs) != 1:
+            raise ValueError(
+                f"{text} holds {len(objs)} objects ({[o.name for o in objs]}); "
+                "`slipmpc run` carries one, put it alone in the file"
+            )
+        return objs[0]
+    return get_object(text)
+
+
+def _settings(args: argparse.Namespace) -> object:
+    from slipmpc.control.factory import ControllerSettings
+
+    models = None if args.models_dir is None else str(args.models_dir)
+    return ControllerSettings(models_dir=models, threads=1)
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    """One closed-loop trial with one controller."""
+    from slipmpc.control.baselines import SlipDetector
+    from slipmpc.control.factory import check_controller, make_controller
+    from slipmpc.eval.runner import TrialSpec, run_trial
+    from slipmpc.sim.env import SlipEnv
+    from slipmpc.sim.trajectories import DEFAULT_GOAL, DEFAULT_START
+
+    name = check_controller(args.controller)
+    obj = _resolve_object(args.object)
+    spec = TrialSpec(
+        obj,  # type: ignore[arg-type]
+        args.motion,
+        args.profile,
+        start=args.start or DEFAULT_START,
+        goal=args.goal or DEFAULT_GOAL,
+        seed=args.seed,
+    )
+    settings = _settings(args)
+    controller = make_controller(name, settings)  # type: ignore[arg-type]
+    log = run_trial(SlipEnv(), controller, spec, SlipDetector(settings.models_dir))  # type: ignore[attr-defined]
+    m = log.metrics
+    print(
+        f"{name} on {spec.object_name}, {spec.motion.upper()} {spec.profile}: RTS {m.rts}, "
+        f"MOR {m.mor_deg:.2f} deg, DRT {m.drt:.3f}, ROV {m.rov:.4f}, ET {m.et_ms:.2f} ms"
+        + (", object DROPPED" if m.dropped else "")
+    )
+    if args.json is not None:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(log.to_json(tactile=args.tactile), indent=1))
+        print(f"wrote {args.json}", file=sys.stderr)
+    if args.plot is not None:
+        from slipmpc.eval.plots import plot_trial
+
+        Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
+        plot_trial(log, args.plot)
+        print(f"wrote {args.plot}", file=sys.stderr)
+    return 0
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    """Each controller carries one test object on TM-1 trapezoid."""
+    from slipmpc.eval.demo import metrics_table, run_demo, save_demo_plot
+    from slipmpc.eval.runner import TrialSpec
+
+    obj = _resolve_object(args.object)
+    spec = TrialSpec(obj, "tm1", "trapezoid", seed=args.seed)  # type: ignore[arg-type]
+    logs, wall = run_demo(_settings(args), spec)  # type: ignore[arg-type]
+    print(f"{spec.object_name} carried on TM-1 trapezoid by each controller ({wall:.1f} s):\n")
+    print(metrics_table(logs))
+    path = save_demo_plot(logs, args.plot)
+    print(f"\nfigure: {path}")
+    if args.json is not None:
+        payload = {log.controller: log.to_json() for log in logs}
+        Path(args.json).write_text(json.dumps(payload, indent=1))
+        print(f"json: {args.json}")
+    return 0
+
+
+def _cmd_experiment(args: argparse.Namespace) -> int:
+    """One of the paper's experiments."""
+    from dataclasses import replace
+
+    from slipmpc.eval.experiments import ExperimentConfig, run_experiment
+
+    settings = _settings(args)
+    cfg = ExperimentConfig(
+        out=args.out,
+        settings=settings,  # type: ignore[arg-type]
+        workers=args.workers,
+        repeats=args.repeats,
+        progress=not args.quiet,
+    )
+    if args.objects is not None:
+        from slipmpc.sim.objects import resolve_objects
+
+        cfg = replace(cfg, objects=tuple(o.name for o in resolve_objects(args.objects)))
+    payload = run_experiment(args.name, cfg)
+    md = args.out / f"{args.name.replace('-', '_')}.md"
+    if md.is_file():
+        print(md.read_text())
+    print(f"results in {args.out} ({payload.get('wall_time_s', 0):.0f} s)", file=sys.stderr)
+    return 0
+
+
+DELEGATED: dict[str, str] = {
+    "train": "train_main",
+    "export": "export_main",
+    "evaluate-models": "evaluate_main",
+}
+"""Subcommands handed to :mod:`slipmpc.models` entry points with the rest of argv."""
+
+
+def _delegate(entry: str) -> Handler:
+    def handler(args: argparse.Namespace) -> int:
+        import slipmpc.models as models
+
+        f = getattr(models, entry)
+        return int(f(list(args.rest)) or 0)
+
+    return handler
 
 
 def _positive_int(text: str) -> int:
@@ -111,12 +253,82 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--stats-json", type=Path, default=None, help="also write statistics here")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(handler=_cmd_collect)
+
+    from slipmpc.control.factory import CONTROLLERS
+    from slipmpc.eval.experiments import EXPERIMENTS
+
+    models_help = "directory of the ONNX models (default: the shipped ones)"
+
+    p = sub.add_parser(
+        "demo",
+        help="carry a test object on TM-1 trapezoid with each controller",
+        description="Carry one test object on TM-1 with the trapezoid profile with each of "
+        f"the four controllers ({', '.join(CONTROLLERS)}), print the metrics and save a figure.",
+    )
+    p.add_argument("--object", default="Domino", help="object name or .toml (default Domino)")
+    p.add_argument("--seed", type=_nonneg_int, default=0, help="sensor-noise seed (default 0)")
+    p.add_argument("--plot", type=Path, default=Path("slipmpc_demo.png"), help="figure path")
+    p.add_argument("--json", type=Path, default=None, help="also write all logs as JSON here")
+    p.add_argument("--models-dir", type=Path, default=None, help=models_help)
+    p.set_defaults(handler=_cmd_demo)
+
+    p = sub.add_parser(
+        "run",
+        help="one closed-loop trial with one controller",
+        description="Carry one object along one reference motion with one controller; print "
+        "RTS, MOR, DRT, ROV and ET, optionally write the time series (JSON) and a figure.",
+    )
+    p.add_argument("--controller", required=True, help=f"one of {', '.join(CONTROLLERS)}")
+    p.add_argument("--object", required=True, help="catalogue name or a .toml file (one object)")
+    p.add_argument("--motion", default="TM-1", help="TM-1 | TM-2 | TM-3 (or tm1...; default TM-1)")
+    p.add_argument(
+        "--profile", default="trapezoid", help="trapezoid | cubic | quintic (default trapezoid)"
+    )
+    p.add_argument("--start", type=_pose, default=None, help="TCP start x,y,z in m")
+    p.add_argument("--goal", type=_pose, default=None, help="TCP goal x,y,z in m")
+    p.add_argument("--seed", type=_nonneg_int, default=0, help="sensor-noise seed (default 0)")
+    p.add_argument("--json", type=Path, default=None, help="write metrics + series here")
+    p.add_argument("--tactile", action="store_true", help="include the tactile frames in JSON")
+    p.add_argument("--plot", type=Path, default=None, help="save a figure of the trial here")
+    p.add_argument("--models-dir", type=Path, default=None, help=models_help)
+    p.set_defaults(handler=_cmd_run)
+
+    p = sub.add_parser(
+        "experiment",
+        help="run one of the paper's experiments in simulation",
+        description="Run an experiment in parallel over the cores; writes JSON, a markdown "
+        "table and PNG figures into --out. table1: 4 controllers x TM-1/2/3 x 3 profiles on "
+        "the test objects; table2: proactive per object (TM-1 trapezoid); table3: novel start "
+        "and goal; reactive-vs-proactive: TM-1 Domino, ten trials; fig3: acceleration and "
+        "rotation with and without control; tune: baseline and optimiser grids on training "
+        "objects.",
+    )
+    p.add_argument("name", metavar="NAME", choices=EXPERIMENTS, help=" | ".join(EXPERIMENTS))
+    p.add_argument("--out", type=Path, required=True, help="output directory")
+    p.add_argument("--repeats", type=_positive_int, default=None, help="repeats per condition")
+    p.add_argument("--workers", type=_positive_int, default=os.cpu_count() or 1, help="processes")
+    p.add_argument("--objects", default=None, help="override the objects (names, train, test)")
+    p.add_argument("--models-dir", type=Path, default=None, help=models_help)
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(handler=_cmd_experiment)
+
+    for name, entry, text in (
+        ("train", "train_main", "train ACTP and the slip classifier (needs torch)"),
+        ("export", "export_main", "export trained models to ONNX (needs torch)"),
+        ("evaluate-models", "evaluate_main", "evaluate exported models per object"),
+    ):
+        p = sub.add_parser(name, help=text, add_help=False, description=text)
+        p.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+        p.set_defaults(handler=_delegate(entry))
     return ap
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``slipmpc`` command; returns the exit status."""
     ap = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in DELEGATED:  # their own argparse parses the rest (incl. --help)
+        return _delegate(DELEGATED[argv[0]])(argparse.Namespace(rest=argv[1:]))
     args = ap.parse_args(argv)
     handler: Handler = args.handler
     try:

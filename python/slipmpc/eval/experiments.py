@@ -1,0 +1,598 @@
+"""The paper's experiments in simulation, one function per experiment.
+
+Each writes into ``out``: ``<name>.json`` (settings, per-trial rows, aggregates), ``<name>.md``
+(a markdown table laid out like the paper's) and PNG figures. Trials run in parallel over
+the cores (:func:`slipmpc.eval.parallel.run_jobs`).
+
+========================  ====================================================================
+``table1``                4 controllers × TM-1/2/3 × trapezoid/cubic/quintic, test objects
+``table2``                proactive (and open loop for scale) per object, train + test, TM-1
+                          trapezoid
+``table3``                novel start (0.3, 0.4, 0.3) → goal (0.15, −0.2, 0.3), test objects
+``reactive-vs-proactive`` TM-1 trapezoid, Domino, ten trials each
+``fig3``                  Domino, TM-1, three profiles: reference vs modulated acceleration and
+                          rotation with (proactive) and without (open loop) control
+``tune``                  grids for the baselines and the trajectory controllers on training
+                          objects (how the defaults in :mod:`slipmpc.control.factory` were set)
+========================  ====================================================================
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import platform
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from slipmpc.control.factory import (
+    CONTROLLERS,
+    GRIP_FORCE_CONFIG,
+    LABELS,
+    TRAJECTORY_CONFIG,
+    ControllerSettings,
+)
+from slipmpc.sim.objects import TEST_OBJECTS, TRAIN_OBJECTS
+from slipmpc.sim.trajectories import MOTIONS, NOVEL_GOAL, NOVEL_START, PROFILES
+
+from .metrics import METRIC_KEYS, Stat, aggregate, reduction, stat
+from .parallel import Job, TrialResult, run_jobs
+from .runner import TrialSpec, motion_label
+
+EXPERIMENTS: tuple[str, ...] = (
+    "table1",
+    "table2",
+    "table3",
+    "reactive-vs-proactive",
+    "fig3",
+    "tune",
+)
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """Common options.
+
+    Attributes:
+        out: output directory.
+        settings: how controllers are built (models directory, threads, overrides).
+        workers: processes (None: all cores).
+        repeats: repeats per condition (None: the experiment's default).
+        progress: show a progress bar.
+        objects: override of the experiment's object list (None: the paper's).
+        motions: override of the motions (None: all three).
+        profiles: override of the profiles (None: all three).
+    """
+
+    out: Path
+    settings: ControllerSettings = field(default_factory=ControllerSettings)
+    workers: int | None = None
+    repeats: int | None = None
+    progress: bool = True
+    objects: tuple[str, ...] | None = None
+    motions: tuple[str, ...] | None = None
+    profiles: tuple[str, ...] | None = None
+
+
+def _header(cfg: ExperimentConfig, name: str, wall: float, repeats: int) -> dict[str, Any]:
+    return {
+        "experiment": name,
+        "repeats": repeats,
+        "wall_time_s": round(wall, 1),
+        "workers": cfg.workers,
+        "models_dir": cfg.settings.models_dir or "shipped",
+        "trajectory_config": {**TRAJECTORY_CONFIG, **cfg.settings.trajectory},
+        "grip_force_config": {**GRIP_FORCE_CONFIG, **cfg.settings.grip},
+        "grip_force_n": cfg.settings.grip_force,
+        "machine": platform.platform(),
+    }
+
+
+def _stats_json(stats: dict[str, Stat]) -> dict[str, dict[str, float]]:
+    return {k: {"mean": s.mean, "std": s.std, "n": s.n} for k, s in stats.items()}
+
+
+def _write(cfg: ExperimentConfig, name: str, payload: dict[str, Any], md: str) -> None:
+    cfg.out.mkdir(parents=True, exist_ok=True)
+    (cfg.out / f"{name}.json").write_text(json.dumps(payload, indent=1, default=_default))
+    (cfg.out / f"{name}.md").write_text(md)
+
+
+def _default(o: Any) -> Any:
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, float) and math.isnan(o):
+        return None
+    raise TypeError(f"not JSON serialisable: {type(o)}")
+
+
+def _run(cfg: ExperimentConfig, jobs: list[Job], desc: str) -> tuple[list[TrialResult], float]:
+    t0 = time.perf_counter()
+    res = run_jobs(jobs, cfg.settings, cfg.workers, cfg.progress, desc)
+    return res, time.perf_counter() - t0
+
+
+def _fmt_row(cells: Sequence[str]) -> str:
+    return "| " + " | ".join(cells) + " |"
+
+
+def _metric_cells(s: dict[str, Stat], controller: str) -> list[str]:
+    cells = [s["rts"].fmt(1), s["mor_deg"].fmt(2)]
+    if controller in ("proactive", "reactive-traj"):
+        cells += [s["drt"].fmt(2), s["rov"].fmt(3), s["et_ms"].fmt(1)]
+    elif controller == "grip-force":
+        cells += ["-", "-", s["et_ms"].fmt(2)]
+    else:
+        cells += ["-", "-", "-"]
+    return cells
+
+
+HEAD = ["RTS↓", "MOR (°)↓", "DRT (m/s)", "ROV↓", "ET (ms)↓"]
+
+
+# --------------------------------------------------------------------- condition tables
+def _condition_table(
+    results: list[TrialResult],
+    controllers: Sequence[str],
+    motions: Sequence[str],
+    profiles: Sequence[str],
+) -> tuple[str, dict[str, Any]]:
+    """Paper Table 1 layout: per controller, motion, profile; a Mean row per controller
+    (mean ± std over the condition means, as the paper's Mean rows)."""
+    lines = [
+        _fmt_row(["Control", "Test motion", "Reference trajectory", *HEAD]),
+        _fmt_row(["---"] * (3 + len(HEAD))),
+    ]
+    agg: dict[str, Any] = {}
+    for c in controllers:
+        agg[c] = {"conditions": {}}
+        cond_means: dict[str, list[float]] = {k: [] for k in METRIC_KEYS}
+        for m in motions:
+            for p in profiles:
+                rows = [
+                    r.metrics
+                    for r in results
+                    if r.job.controller == c and r.job.spec.motion == m and r.job.spec.profile == p
+                ]
+                s = aggregate(rows)
+                agg[c]["conditions"][f"{motion_label(m)}/{p}"] = _stats_json(s)
+                for k in METRIC_KEYS:
+                    cond_means[k].append(s[k].mean)
+                lines.append(
+                    _fmt_row([LABELS[c], motion_label(m), p.capitalize(), *_metric_cells(s, c)])
+                )
+        mean = {k: stat(v) for k, v in cond_means.items()}
+        all_rows = [r.metrics for r in results if r.job.controller == c]
+        agg[c]["mean_of_conditions"] = _stats_json(mean)
+        agg[c]["all_trials"] = _stats_json(aggregate(all_rows))
+        agg[c]["rts_zero_share"] = (
+            float(np.mean([r["rts"] == 0 for r in all_rows])) if all_rows else float("nan")
+        )
+        agg[c]["dropped"] = int(sum(bool(r["dropped"]) for r in all_rows))
+        lines.append(_fmt_row([f"**{LABELS[c]}**", "-", "**Mean**", *_metric_cells(mean, c)]))
+    return "\n".join(lines) + "\n", agg
+
+
+def _targets(agg: dict[str, Any]) -> tuple[str, dict[str, Any]]:
+    """The issue's target claims, measured on the aggregate of a condition table."""
+    out: dict[str, Any] = {}
+    lines = ["| claim (paper) | target | measured | met |", "|---|---|---|---|"]
+
+    def mean_of(c: str, k: str) -> float:
+        return float(agg[c]["all_trials"][k]["mean"])
+
+    def claim(label: str, target: float, value: float, key: str) -> None:
+        met = (not math.isnan(value)) and value >= target
+        out[key] = {"target": target, "measured": value, "met": met}
+        shown = "n/a (baseline 0)" if math.isnan(value) else f"{value:.0%}"
+        lines.append(f"| {label} | ≥ {target:.0%} | {shown} | {'yes' if met else 'no'} |")
+
+    if "proactive" in agg and "grip-force" in agg:
+        claim(
+            "proactive lowers mean RTS vs grip force",
+            0.8,
+            reduction(mean_of("grip-force", "rts"), mean_of("proactive", "rts")),
+            "rts_vs_grip_force",
+        )
+        claim(
+            "proactive lowers mean MOR vs grip force",
+            0.4,
+            reduction(mean_of("grip-force", "mor_deg"), mean_of("proactive", "mor_deg")),
+            "mor_vs_grip_force",
+        )
+    if "proactive" in agg and "reactive-traj" in agg:
+        claim(
+            "proactive lowers mean RTS vs reactive trajectory modulation",
+            0.6,
+            reduction(mean_of("reactive-traj", "rts"), mean_of("proactive", "rts")),
+            "rts_vs_reactive_traj",
+        )
+    if "proactive" in agg:
+        share = float(agg["proactive"]["rts_zero_share"])
+        met = share > 0.5
+        out["proactive_rts_zero_share"] = {"target": 0.5, "measured": share, "met": met}
+        lines.append(
+            f"| proactive keeps RTS = 0 in most trials | > 50 % | {share:.0%} | "
+            f"{'yes' if met else 'no'} |"
+        )
+    lines.append("")
+    lines.append(
+        "Reductions are of the mean over all trials of the table; for scale, the paper's: "
+        "RTS 27.37 → 3.1 (−89 %), MOR 11.51° → 6.48° (−44 %); vs reactive trajectory "
+        "modulation −63 % RTS, −35 % MOR."
+    )
+    lines.append("")
+    lines.append("Share of trials with RTS = 0 and drops per controller:")
+    lines.append("")
+    for c, a in agg.items():
+        lines.append(f"- {LABELS[c]}: RTS = 0 in {a['rts_zero_share']:.0%}, dropped {a['dropped']}")
+    return "\n".join(lines) + "\n", out
+
+
+def _grid_jobs(
+    controllers: Sequence[str],
+    objects: Sequence[str],
+    motions: Sequence[str],
+    profiles: Sequence[str],
+    repeats: int,
+    start: Any = None,
+    goal: Any = None,
+    keep_series: bool = False,
+) -> list[Job]:
+    pose: dict[str, Any] = {}
+    if start is not None:
+        pose = {"start": start, "goal": goal}
+    jobs = []
+    for c in controllers:
+        for o in objects:
+            for m in motions:
+                for p in profiles:
+                    for r in range(repeats):
+                        spec = TrialSpec(o, m, p, seed=r, **pose)
+                        jobs.append(Job(c, spec, keep_series=keep_series))
+    # interleave controllers so that slow ones are spread over the workers
+    return sorted(jobs, key=lambda j: (j.spec.seed, j.spec.object_name, j.spec.motion))
+
+
+def _rows(results: list[TrialResult]) -> list[dict[str, Any]]:
+    return [r.row() for r in results]
+
+
+def table1(cfg: ExperimentConfig) -> dict[str, Any]:
+    """Four controllers × TM-1/2/3 × three profiles on the test objects."""
+    repeats = cfg.repeats or 5
+    objects = cfg.objects or tuple(TEST_OBJECTS)
+    motions = cfg.motions or MOTIONS
+    profiles = cfg.profiles or PROFILES
+    jobs = _grid_jobs(CONTROLLERS, objects, motions, profiles, repeats)
+    results, wall = _run(cfg, jobs, "table1")
+    md_table, agg = _condition_table(results, CONTROLLERS, motions, profiles)
+    md_targets, targets = _targets(agg)
+    md = (
+        "# Table 1 (simulation): controllers × task motions × reference trajectories\n\n"
+        f"Test objects {list(objects)}, {repeats} repeats (seeds 0..{repeats - 1}) per "
+        f"object and condition, {len(jobs)} trials, {wall / 60:.1f} min on "
+        f"{cfg.workers or 'all'} workers. Mean ± std over the trials of a condition; Mean "
+        "rows: mean ± std over the nine condition means.\n\n"
+        + md_table
+        + "\n## Targets\n\n"
+        + md_targets
+    )
+    payload = {
+        **_header(cfg, "table1", wall, repeats),
+        "objects": list(objects),
+        "aggregate": agg,
+        "targets": targets,
+        "trials": _rows(results),
+    }
+    _write(cfg, "table1", payload, md)
+    from .plots import plot_condition_bars
+
+    plot_condition_bars(results, CONTROLLERS, motions, profiles, cfg.out / "table1.png")
+    return payload
+
+
+def table3(cfg: ExperimentConfig) -> dict[str, Any]:
+    """Novel start/goal, TM-1/2/3 × profiles, test objects (proactive as in the paper, with
+    the other controllers for comparison)."""
+    repeats = cfg.repeats or 3
+    objects = cfg.objects or tuple(TEST_OBJECTS)
+    motions = cfg.motions or MOTIONS
+    profiles = cfg.profiles or PROFILES
+    jobs = _grid_jobs(
+        CONTROLLERS, objects, motions, profiles, repeats, start=NOVEL_START, goal=NOVEL_GOAL
+    )
+    results, wall = _run(cfg, jobs, "table3")
+    md_table, agg = _condition_table(results, CONTROLLERS, motions, profiles)
+    md_targets, targets = _targets(agg)
+    md = (
+        "# Table 3 (simulation): novel start (0.3, 0.4, 0.3) → goal (0.15, −0.2, 0.3)\n\n"
+        f"Test objects {list(objects)}, {repeats} repeats, {len(jobs)} trials, "
+        f"{wall / 60:.1f} min.\n\n" + md_table + "\n## Targets on the novel poses\n\n" + md_targets
+    )
+    payload = {
+        **_header(cfg, "table3", wall, repeats),
+        "start": NOVEL_START,
+        "goal": NOVEL_GOAL,
+        "aggregate": agg,
+        "targets": targets,
+        "trials": _rows(results),
+    }
+    _write(cfg, "table3", payload, md)
+    from .plots import plot_condition_bars
+
+    plot_condition_bars(results, CONTROLLERS, motions, profiles, cfg.out / "table3.png")
+    return payload
+
+
+def table2(cfg: ExperimentConfig) -> dict[str, Any]:
+    """Proactive per object (train and test), TM-1 trapezoid; open loop for scale."""
+    repeats = cfg.repeats or 5
+    train = [o for o in (cfg.objects or TRAIN_OBJECTS) if o in TRAIN_OBJECTS]
+    test = [o for o in (cfg.objects or TEST_OBJECTS) if o in TEST_OBJECTS]
+    controllers = ("open-loop", "proactive")
+    jobs = _grid_jobs(controllers, train + test, ("tm1",), ("trapezoid",), repeats)
+    results, wall = _run(cfg, jobs, "table2")
+    lines = [
+        _fmt_row(["Set", "Object", *HEAD, "open-loop RTS", "open-loop MOR (°)"]),
+        _fmt_row(["---"] * (2 + len(HEAD) + 2)),
+    ]
+    per_obj: dict[str, Any] = {}
+    for group, names in (("Train", train), ("Test", test)):
+        means: dict[str, list[float]] = {k: [] for k in METRIC_KEYS}
+        ol_means: dict[str, list[float]] = {"rts": [], "mor_deg": []}
+        for o in names:
+            pro = aggregate(
+                [
+                    r.metrics
+                    for r in results
+                    if r.job.controller == "proactive" and r.job.spec.object_name == o
+                ]
+            )
+            ol = aggregate(
+                [
+                    r.metrics
+                    for r in results
+                    if r.job.controller == "open-loop" and r.job.spec.object_name == o
+                ]
+            )
+            per_obj[o] = {
+                "set": group.lower(),
+                "proactive": _stats_json(pro),
+                "open-loop": _stats_json(ol),
+            }
+            for k in METRIC_KEYS:
+                means[k].append(pro[k].mean)
+            for k in ol_means:
+                ol_means[k].append(ol[k].mean)
+            lines.append(
+                _fmt_row(
+                    [
+                        group,
+                        o,
+                        *_metric_cells(pro, "proactive"),
+                        ol["rts"].fmt(1),
+                        ol["mor_deg"].fmt(2),
+                    ]
+                )
+            )
+        if names:
+            m = {k: stat(v) for k, v in means.items()}
+            olm = {k: stat(v) for k, v in ol_means.items()}
+            per_obj[f"mean_{group.lower()}"] = _stats_json(m)
+            lines.append(
+                _fmt_row(
+                    [
+                        f"**{group}**",
+                        "**Mean**",
+                        *_metric_cells(m, "proactive"),
+                        olm["rts"].fmt(1),
+                        olm["mor_deg"].fmt(2),
+                    ]
+                )
+            )
+    md = (
+        "# Table 2 (simulation): proactive controller per object, TM-1 trapezoid\n\n"
+        f"{repeats} repeats per object, {len(jobs)} trials, {wall / 60:.1f} min. The last two "
+        "columns are the open-loop (reference executed as is) values for scale.\n\n"
+        + "\n".join(lines)
+        + "\n"
+    )
+    payload = {
+        **_header(cfg, "table2", wall, repeats),
+        "aggregate": per_obj,
+        "trials": _rows(results),
+    }
+    _write(cfg, "table2", payload, md)
+    from .plots import plot_object_bars
+
+    plot_object_bars(results, train + test, cfg.out / "table2.png")
+    return payload
+
+
+def reactive_vs_proactive(cfg: ExperimentConfig) -> dict[str, Any]:
+    """Proactive vs reactive trajectory modulation, TM-1 trapezoid, Domino, ten trials."""
+    repeats = cfg.repeats or 10
+    objects = cfg.objects or ("Domino",)
+    controllers = ("open-loop", "reactive-traj", "proactive")
+    jobs = _grid_jobs(controllers, objects, ("tm1",), ("trapezoid",), repeats, keep_series=True)
+    results, wall = _run(cfg, jobs, "reactive-vs-proactive")
+    lines = [_fmt_row(["Control", *HEAD]), _fmt_row(["---"] * (1 + len(HEAD)))]
+    agg: dict[str, Any] = {}
+    for c in controllers:
+        s = aggregate([r.metrics for r in results if r.job.controller == c])
+        agg[c] = _stats_json(s)
+        lines.append(_fmt_row([LABELS[c], *_metric_cells(s, c)]))
+    r_rts = reduction(agg["reactive-traj"]["rts"]["mean"], agg["proactive"]["rts"]["mean"])
+    r_mor = reduction(agg["reactive-traj"]["mor_deg"]["mean"], agg["proactive"]["mor_deg"]["mean"])
+
+    def fmt(v):
+        return "n/a (reactive RTS 0)" if math.isnan(v) else f"{v:.0%}"
+
+    md = (
+        "# Proactive vs reactive trajectory modulation (simulation): TM-1 trapezoid, "
+        f"{', '.join(objects)}\n\n{repeats} trials per controller, {wall:.0f} s.\n\n"
+        + "\n".join(lines)
+        + f"\n\nProactive vs reactive: RTS reduction {fmt(r_rts)} (paper 63 %, target ≥ 60 %), "
+        f"MOR reduction {fmt(r_mor)} (paper 35 %).\n"
+    )
+    payload = {
+        **_header(cfg, "reactive-vs-proactive", wall, repeats),
+        "aggregate": agg,
+        "rts_reduction": r_rts,
+        "mor_reduction": r_mor,
+        "trials": _rows(results),
+    }
+    _write(cfg, "reactive_vs_proactive", payload, md)
+    from .plots import plot_rotation_overlay
+
+    plot_rotation_overlay(results, controllers, cfg.out / "reactive_vs_proactive.png")
+    return payload
+
+
+def fig3(cfg: ExperimentConfig) -> dict[str, Any]:
+    """Reference vs modulated acceleration and rotation with and without control (Domino)."""
+    repeats = cfg.repeats or 5
+    objects = cfg.objects or ("Domino",)
+    jobs = _grid_jobs(
+        ("open-loop", "proactive"), objects[:1], ("tm1",), PROFILES, repeats, keep_series=True
+    )
+    results, wall = _run(cfg, jobs, "fig3")
+    from .plots import plot_fig3
+
+    plot_fig3(results, cfg.out / "fig3.png")
+    lines = [_fmt_row(["Profile", "Control", *HEAD]), _fmt_row(["---"] * (2 + len(HEAD)))]
+    agg: dict[str, Any] = {}
+    for p in PROFILES:
+        for c in ("open-loop", "proactive"):
+            s = aggregate(
+                [r.metrics for r in results if r.job.controller == c and r.job.spec.profile == p]
+            )
+            agg[f"{p}/{c}"] = _stats_json(s)
+            lines.append(_fmt_row([p.capitalize(), LABELS[c], *_metric_cells(s, c)]))
+    md = (
+        f"# Fig. 3 (simulation): {objects[0]}, TM-1, {repeats} repeats\n\n"
+        "![fig3](fig3.png)\n\n" + "\n".join(lines) + "\n"
+    )
+    payload = {
+        **_header(cfg, "fig3", wall, repeats),
+        "aggregate": agg,
+        "trials": [{**r.row(), "series": r.series} for r in results],
+    }
+    _write(cfg, "fig3", payload, md)
+    return payload
+
+
+# --------------------------------------------------------------------- tuning
+GRIP_GRID: dict[str, tuple[float, ...]] = {
+    "force_step": (2.0, 4.0, 8.0, 16.0),
+    "threshold": (0.3, 0.5, 0.7),
+}
+TRAJ_GRID: dict[str, tuple[Any, ...]] = {
+    "bound": (0.15, 0.25, 0.4),
+    "threshold": (0.3, 0.5),
+}
+
+
+def _traj_override(bound: float, threshold: float) -> dict[str, Any]:
+    lin, ang = bound, bound * 8.0 / 3.0
+    return {
+        "trajectory": {
+            "lower": [-lin] * 3 + [-ang] * 3,
+            "upper": [lin] * 3 + [ang] * 3,
+            "threshold": threshold,
+        }
+    }
+
+
+def tune(cfg: ExperimentConfig) -> dict[str, Any]:
+    """Grids on *training* objects: grip-force (force step × threshold) and trajectory
+    controllers (per-step bound × threshold); ranks by mean RTS, then MOR, then DRT."""
+    objects = cfg.objects or tuple(TRAIN_OBJECTS)
+    motions = cfg.motions or MOTIONS
+    profiles = cfg.profiles or ("trapezoid", "quintic")
+    repeats = cfg.repeats or 1
+    bad = [o for o in objects if o in TEST_OBJECTS]
+    if bad:
+        raise ValueError(f"tuning must not use test objects, got {bad}")
+    grid: list[tuple[str, dict[str, Any]]] = []
+    for fs in GRIP_GRID["force_step"]:
+        for th in GRIP_GRID["threshold"]:
+            grid.append(("grip-force", {"grip": {"force_step": fs, "threshold": th}}))
+    for c in ("reactive-traj", "proactive"):
+        for b in TRAJ_GRID["bound"]:
+            for th in TRAJ_GRID["threshold"]:
+                grid.append((c, _traj_override(b, th)))
+    jobs = []
+    for c, ov in grid:
+        text = json.dumps(ov, sort_keys=True)
+        for o in objects:
+            for m in motions:
+                for p in profiles:
+                    for r in range(repeats):
+                        jobs.append(Job(c, TrialSpec(o, m, p, seed=100 + r), text, tag=text))
+    jobs += [
+        Job("open-loop", TrialSpec(o, m, p, seed=100), tag="{}")
+        for o in objects
+        for m in motions
+        for p in profiles
+    ]
+    results, wall = _run(cfg, jobs, "tune")
+    table: dict[str, list[dict[str, Any]]] = {}
+    for c, ov in [("open-loop", {}), *grid]:
+        text = json.dumps(ov, sort_keys=True)
+        rows = [r.metrics for r in results if r.job.controller == c and r.job.tag == text]
+        s = aggregate(rows)
+        table.setdefault(c, []).append(
+            {"overrides": ov, **{k: v.mean for k, v in s.items()}, "trials": len(rows)}
+        )
+    best: dict[str, Any] = {}
+    md = [
+        "# Tuning on training objects\n",
+        f"Objects {list(objects)}, motions {[motion_label(m) for m in motions]}, profiles "
+        f"{list(profiles)}, {repeats} repeat(s), seeds from 100; {len(jobs)} trials, "
+        f"{wall / 60:.1f} min. Ranked by mean RTS, then MOR, then DRT.\n",
+    ]
+    for c, entries in table.items():
+        entries.sort(key=lambda e: (e["rts"], e["mor_deg"], e["drt"]))
+        best[c] = entries[0]["overrides"]
+        md.append(f"\n## {LABELS[c]}\n")
+        md.append("| settings | RTS | MOR (°) | DRT | ET (ms) |\n|---|---|---|---|---|")
+        for e in entries:
+            md.append(
+                f"| `{json.dumps(e['overrides'])}` | {e['rts']:.2f} | {e['mor_deg']:.2f} | "
+                f"{e['drt']:.2f} | {e['et_ms']:.2f} |"
+            )
+    payload = {
+        **_header(cfg, "tune", wall, repeats),
+        "objects": list(objects),
+        "grid": table,
+        "best": best,
+    }
+    _write(cfg, "tune", payload, "\n".join(md) + "\n")
+    return payload
+
+
+RUNNERS: dict[str, Callable[[ExperimentConfig], dict[str, Any]]] = {
+    "table1": table1,
+    "table2": table2,
+    "table3": table3,
+    "reactive-vs-proactive": reactive_vs_proactive,
+    "fig3": fig3,
+    "tune": tune,
+}
+
+
+def run_experiment(name: str, cfg: ExperimentConfig) -> dict[str, Any]:
+    """Run experiment ``name`` (one of :data:`EXPERIMENTS`); ValueError lists the valid ones."""
+    if name not in RUNNERS:
+        raise ValueError(f"unknown experiment {name!r}; valid experiments: {list(EXPERIMENTS)}")
+    return RUNNERS[name](cfg)
+
+
+__all__ = ["EXPERIMENTS", "ExperimentConfig", "run_experiment"]

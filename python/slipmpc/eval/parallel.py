@@ -1,0 +1,141 @@
+"""Running many trials in worker processes (one env + controllers per worker), with progress.
+
+A :class:`Job` names a controller, optional settings overrides and a :class:`TrialSpec`;
+:func:`run_jobs` runs them over ``workers`` processes (``fork``-free ``spawn`` context, one
+ONNX Runtime thread each) and returns one :class:`TrialResult` per job in job order.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from tqdm import tqdm
+
+from slipmpc.control.baselines import SlipDetector
+from slipmpc.control.factory import ControllerSettings, make_controller
+from slipmpc.control.interface import Controller
+from slipmpc.sim.env import SlipEnv
+
+from .runner import TrialLog, TrialSpec, run_trial
+
+
+@dataclass(frozen=True)
+class Job:
+    """One trial to run.
+
+    Attributes:
+        controller: registry name.
+        spec: the task.
+        overrides: JSON object string of :class:`ControllerSettings` field overrides
+            (``{"trajectory": {...}}`` or ``{"grip": {...}}``), ``""`` for none.
+        tag: free label carried to the result (e.g. the tuning grid point).
+        keep_series: return the trial's series (else metrics only).
+    """
+
+    controller: str
+    spec: TrialSpec
+    overrides: str = ""
+    tag: str = ""
+    keep_series: bool = False
+
+
+@dataclass
+class TrialResult:
+    """Metrics (and optionally the series) of one finished :class:`Job`."""
+
+    job: Job
+    metrics: dict[str, Any]
+    series: dict[str, Any] | None = None
+    config: dict[str, Any] = field(default_factory=dict)
+
+    def row(self) -> dict[str, Any]:
+        """Flat JSON row: controller, tag, trial description, metrics."""
+        return {
+            "controller": self.job.controller,
+            "tag": self.job.tag,
+            **self.job.spec.to_dict(),
+            **self.metrics,
+        }
+
+
+class _Worker:
+    """Per-process state: one env, a monitor classifier, controllers built on demand."""
+
+    def __init__(self, base: ControllerSettings) -> None:
+        self.base = base
+        self.env = SlipEnv()
+        self.monitor = SlipDetector(base.models_dir, base.threads)
+        self.controllers: dict[tuple[str, str], Controller] = {}
+
+    def controller(self, name: str, overrides: str) -> Controller:
+        key = (name, overrides)
+        if key not in self.controllers:
+            extra = json.loads(overrides) if overrides else {}
+            settings = ControllerSettings(
+                models_dir=self.base.models_dir,
+                threads=self.base.threads,
+                grip_force=extra.get("grip_force", self.base.grip_force),
+                trajectory={**self.base.trajectory, **extra.get("trajectory", {})},
+                grip={**self.base.grip, **extra.get("grip", {})},
+            )
+            self.controllers[key] = make_controller(name, settings)
+        return self.controllers[key]
+
+    def run(self, job: Job) -> TrialResult:
+        log: TrialLog = run_trial(
+            self.env, self.controller(job.controller, job.overrides), job.spec, self.monitor
+        )
+        series = log.to_json()["series"] if job.keep_series else None
+        return TrialResult(job, log.metrics.to_dict(), series, log.controller_config)
+
+
+_STATE: _Worker | None = None
+
+
+def _init(base: ControllerSettings) -> None:
+    global _STATE
+    _STATE = _Worker(base)
+
+
+def _run(item: tuple[int, Job]) -> tuple[int, TrialResult]:
+    assert _STATE is not None
+    return item[0], _STATE.run(item[1])
+
+
+def run_jobs(
+    jobs: Sequence[Job],
+    base: ControllerSettings,
+    workers: int | None = None,
+    progress: bool = True,
+    desc: str = "trials",
+) -> list[TrialResult]:
+    """Run ``jobs`` over ``workers`` processes (default: all cores); results in job order.
+
+    ``workers=1`` runs in this process (no pool), which tests and profiling use.
+    """
+    n = min(len(jobs), workers or os.cpu_count() or 1)
+    out: list[TrialResult | None] = [None] * len(jobs)
+    bar = tqdm(total=len(jobs), desc=desc, disable=not progress, unit="trial")
+    try:
+        if n <= 1:
+            _init(base)
+            for i, job in enumerate(jobs):
+                out[i] = _run((i, job))[1]
+                bar.update()
+        else:
+            ctx = mp.get_context("spawn")
+            with ctx.Pool(n, initializer=_init, initargs=(base,)) as pool:
+                for i, res in pool.imap_unordered(_run, list(enumerate(jobs))):
+                    out[i] = res
+                    bar.update()
+    finally:
+        bar.close()
+    return [r for r in out if r is not None]
+
+
+__all__ = ["Job", "TrialResult", "run_jobs"]

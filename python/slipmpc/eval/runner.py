@@ -1,0 +1,311 @@
+"""The trial runner: one controller carries one object along one reference motion.
+
+:func:`run_trial` resets :class:`~slipmpc.sim.env.SlipEnv` with the controller's gripper and
+grip force, then at every control step ``t`` passes the :class:`History` to the controller,
+executes its :class:`Action` and logs, per step (arrays in :class:`TrialLog`, ``T`` steps):
+
+* the reference and executed (commanded) twist and the measured twist after the step;
+* the tactile frames the controller saw (both fingers);
+* predicted slip over the horizon (trajectory controllers) and slip detected now (the
+  classifier on the current frames — run for every controller by the runner's monitor, so
+  the series are comparable);
+* the in-hand rotation after the step, the applied and commanded grip force;
+* optimiser statistics (objective, iterations, evaluations, feasibility, time).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+from slipmpc.control.baselines import SlipDetector
+from slipmpc.control.interface import HORIZON, Controller, History, TrialInfo
+from slipmpc.sim.env import SlipEnv
+from slipmpc.sim.objects import ObjectSpec
+from slipmpc.sim.trajectories import DEFAULT_GOAL, DEFAULT_START, MOTIONS, PROFILES
+
+from .metrics import TrialMetrics, trial_metrics
+
+
+def normalise_motion(name: str) -> str:
+    """``TM-1``/``tm1``/``Tm_1`` → ``tm1``; ValueError listing the valid motions."""
+    key = str(name).strip().lower().replace("-", "").replace("_", "")
+    if key not in MOTIONS:
+        raise ValueError(
+            f"unknown motion {name!r}; valid motions: TM-1, TM-2, TM-3 (or {list(MOTIONS)})"
+        )
+    return key
+
+
+def normalise_profile(name: str) -> str:
+    """Profile name in lower case; ValueError listing the valid ones."""
+    key = str(name).strip().lower()
+    if key not in PROFILES:
+        raise ValueError(f"unknown profile {name!r}; valid profiles: {list(PROFILES)}")
+    return key
+
+
+def motion_label(motion: str) -> str:
+    """``tm1`` → ``TM-1``."""
+    return f"TM-{normalise_motion(motion)[2:]}"
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    """One trial's task.
+
+    Attributes:
+        object: catalogue name or an :class:`ObjectSpec`.
+        motion: ``tm1`` | ``tm2`` | ``tm3`` (``TM-1`` etc. accepted).
+        profile: ``trapezoid`` | ``cubic`` | ``quintic``.
+        start, goal: TCP start and goal positions, m, base frame.
+        seed: seeds the sensor noise/offset and the controller's sampler reset.
+    """
+
+    object: str | ObjectSpec = "Domino"
+    motion: str = "tm1"
+    profile: str = "trapezoid"
+    start: tuple[float, float, float] = DEFAULT_START
+    goal: tuple[float, float, float] = DEFAULT_GOAL
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "motion", normalise_motion(self.motion))
+        object.__setattr__(self, "profile", normalise_profile(self.profile))
+        object.__setattr__(self, "start", tuple(float(v) for v in self.start))
+        object.__setattr__(self, "goal", tuple(float(v) for v in self.goal))
+
+    @property
+    def object_name(self) -> str:
+        """The object's name."""
+        return self.object.name if isinstance(self.object, ObjectSpec) else str(self.object)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready description."""
+        return {
+            "object": self.object_name,
+            "motion": motion_label(self.motion),
+            "profile": self.profile,
+            "start": list(self.start),
+            "goal": list(self.goal),
+            "seed": self.seed,
+        }
+
+
+@dataclass
+class TrialLog:
+    """Per-step series of one trial (``T`` executed control steps) and its metrics.
+
+    Attributes:
+        controller: controller name.
+        spec: the task.
+        time: [T] s, time at the end of each step.
+        reference: [T, 6] reference twist of each step (m/s, rad/s).
+        command: [T, 6] executed (commanded) twist.
+        measured: [T, 6] measured TCP twist after the step.
+        tactile: [T, 2, 48] frames the controller saw (N).
+        slip_pred: [T, HORIZON] predicted slip probability of the executed plan (NaN when
+            the controller has no forward prediction).
+        slip_now: [T] classifier probability on the current frames (the monitor).
+        detected: [T] slip detected now / predicted by the controller.
+        rotation_deg: [T] in-hand rotation after the step, degrees.
+        slip: [T] |rotation| > 6°.
+        grip_force: [T] applied grip force after the step, N per finger.
+        grip_command: [T] commanded grip force, N (NaN when not commanded this step).
+        rov, iterations, evaluations, feasible, optimised, elapsed_ms: [T] optimiser
+            statistics.
+        dropped: the object left the grasp.
+        steps: control steps of the whole reference.
+        metrics: the trial's :class:`TrialMetrics`.
+        controller_config: the controller's settings.
+    """
+
+    controller: str
+    spec: TrialSpec
+    time: NDArray[np.float64]
+    reference: NDArray[np.float64]
+    command: NDArray[np.float64]
+    measured: NDArray[np.float64]
+    tactile: NDArray[np.float32]
+    slip_pred: NDArray[np.float32]
+    slip_now: NDArray[np.float64]
+    detected: NDArray[np.bool_]
+    rotation_deg: NDArray[np.float64]
+    slip: NDArray[np.bool_]
+    grip_force: NDArray[np.float64]
+    grip_command: NDArray[np.float64]
+    rov: NDArray[np.float64]
+    iterations: NDArray[np.int64]
+    evaluations: NDArray[np.int64]
+    feasible: NDArray[np.bool_]
+    optimised: NDArray[np.bool_]
+    elapsed_ms: NDArray[np.float64]
+    dropped: bool
+    steps: int
+    metrics: TrialMetrics
+    controller_config: dict[str, Any] = field(default_factory=dict)
+
+    SERIES: ClassVar[tuple[str, ...]] = (
+        "time",
+        "reference",
+        "command",
+        "measured",
+        "slip_pred",
+        "slip_now",
+        "detected",
+        "rotation_deg",
+        "slip",
+        "grip_force",
+        "grip_command",
+        "rov",
+        "iterations",
+        "evaluations",
+        "feasible",
+        "optimised",
+        "elapsed_ms",
+    )
+
+    def to_json(self, tactile: bool = False) -> dict[str, Any]:
+        """Metrics at the top level (``rts``, ``mor_deg``, ``drt``, ``rov``, ``et_ms``, ...),
+        then ``controller``, ``trial``, ``config`` and ``series`` (lists; NaN → null)."""
+        names = self.SERIES + (("tactile",) if tactile else ())
+        series = {n: _jsonable(getattr(self, n)) for n in names}
+        return {
+            **self.metrics.to_dict(),
+            "controller": self.controller,
+            "trial": self.spec.to_dict(),
+            "config": self.controller_config,
+            "series": series,
+        }
+
+
+def _jsonable(a: NDArray[Any]) -> Any:
+    if a.dtype.kind == "f":
+        obj = a.astype(object)
+        obj[np.isnan(a)] = None
+        return obj.tolist()
+    return a.tolist()
+
+
+def run_trial(
+    env: SlipEnv,
+    controller: Controller,
+    spec: TrialSpec,
+    monitor: SlipDetector | None = None,
+) -> TrialLog:
+    """Run one closed-loop trial and return its :class:`TrialLog`.
+
+    Args:
+        env: the simulation (reused across trials).
+        controller: any :class:`Controller`.
+        spec: the task.
+        monitor: classifier logging slip on the current frames at every step (optional).
+
+    Raises:
+        ValueError: unknown object/motion/profile or malformed pose (messages list what is
+            allowed); the environment's errors for a twist over the Panda's limits.
+    """
+    obs = env.reset(
+        object=spec.object,
+        motion=spec.motion,
+        profile=spec.profile,
+        start=spec.start,
+        goal=spec.goal,
+        gripper=controller.gripper,
+        grip_force=controller.grip_force,
+        seed=spec.seed,
+    )
+    reference = env.reference
+    n = len(reference)
+    controller.reset(
+        TrialInfo(
+            spec.object_name,
+            spec.motion,
+            spec.profile,
+            reference,
+            env.config.control_period,
+            spec.seed,
+        )
+    )
+    hist = History(reference, [obs])
+    rows: dict[str, list[Any]] = {k: [] for k in (*TrialLog.SERIES, "tactile")}
+    nan_h = np.full(HORIZON, np.nan, dtype=np.float32)
+    while not obs.done:
+        t = obs.step
+        action = controller.act(hist)
+        info = action.info
+        p_now = info.slip_now
+        if monitor is not None and np.isnan(p_now):
+            p_now = monitor.probability(hist.tactile_context())
+        rows["tactile"].append(obs.tactile.astype(np.float32))
+        obs = env.step(action.twist, action.force)
+        hist.observations.append(obs)
+        rows["time"].append(obs.time)
+        rows["reference"].append(reference[t])
+        rows["command"].append(np.asarray(action.twist, dtype=np.float64))
+        rows["measured"].append(obs.twist)
+        rows["slip_pred"].append(nan_h if info.slip_pred is None else info.slip_pred)
+        rows["slip_now"].append(p_now)
+        rows["detected"].append(info.detected)
+        rows["rotation_deg"].append(obs.rotation_deg)
+        rows["slip"].append(obs.slip)
+        rows["grip_force"].append(obs.grip_force)
+        rows["grip_command"].append(np.nan if action.force is None else action.force)
+        rows["rov"].append(info.rov)
+        rows["iterations"].append(info.iterations)
+        rows["evaluations"].append(info.evaluations)
+        rows["feasible"].append(info.feasible)
+        rows["optimised"].append(info.optimised)
+        rows["elapsed_ms"].append(info.elapsed_ms)
+    arrays: dict[str, NDArray[Any]] = {}
+    dtypes = {
+        "detected": np.bool_,
+        "slip": np.bool_,
+        "feasible": np.bool_,
+        "optimised": np.bool_,
+        "iterations": np.int64,
+        "evaluations": np.int64,
+        "tactile": np.float32,
+        "slip_pred": np.float32,
+    }
+    for k, v in rows.items():
+        dt = dtypes.get(k, np.float64)
+        if v:
+            arrays[k] = np.asarray(v, dtype=dt)
+        else:
+            shape = {"reference": (0, 6), "command": (0, 6), "measured": (0, 6)}.get(k, (0,))
+            shape = {"tactile": (0, 2, 48), "slip_pred": (0, HORIZON)}.get(k, shape)
+            arrays[k] = np.zeros(shape, dtype=dt)
+    metrics = trial_metrics(
+        arrays["rotation_deg"],
+        arrays["reference"],
+        arrays["command"],
+        arrays["rov"],
+        arrays["elapsed_ms"],
+        steps=n,
+        dropped=obs.dropped,
+    )
+    describe = getattr(controller, "describe", None)
+    config = describe() if callable(describe) else {"grip_force": controller.grip_force}
+    return TrialLog(
+        controller=controller.name,
+        spec=spec,
+        dropped=obs.dropped,
+        steps=n,
+        metrics=metrics,
+        controller_config=config,
+        **arrays,
+    )
+
+
+__all__ = [
+    "TrialLog",
+    "TrialSpec",
+    "motion_label",
+    "normalise_motion",
+    "normalise_profile",
+    "run_trial",
+]
