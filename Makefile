@@ -49,8 +49,17 @@ lint: $(STAMP) ## cargo fmt/clippy, ruff, and the .pyi stub checked against the 
 	$(BIN)/ruff format --check python tests benches
 	$(BIN)/python -m mypy.stubtest slipmpc._core
 
-bench: ## Criterion latency benches (cargo bench)
+BENCH_MODELS := target/bench-models
+
+$(BENCH_MODELS)/actp_encode.onnx: $(STAMP)
+	$(BIN)/python -c "from slipmpc.models.export import export_random; export_random('$(BENCH_MODELS)', hidden=200)"
+
+bench: $(STAMP) $(BENCH_MODELS)/actp_encode.onnx ## Criterion latency benches (cargo bench; shipped models, else random paper-size ones)
 	cargo bench --bench modulation
+	cargo bench --bench controller
+
+bench-python: $(STAMP) ## Python benchmark: Rust step vs trust-constr and numpy CEM peers (JSON in target/)
+	$(BIN)/python benches/bench_controller.py --json target/bench_controller.json
 
 clean: ## Remove build outputs and the venv
 	rm -rf target dist $(VENV)

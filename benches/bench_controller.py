@@ -1,0 +1,286 @@
+"""Rust `ProactiveController.step` against two Python peers, same models, inputs and run.
+
+Peers:
+
+* **trust-constr**: the public code's optimiser re-implemented — scipy ``trust-constr``
+  (20 iterations) on ``mean(ζ²) + 20·mean(round(p_slip))`` over the 18 basis weights, one
+  batch-1 onnxruntime call of the fused ``actp_slip`` graph per evaluation, no acceleration
+  constraint (the public code had none);
+* **numpy CEM**: a batched cross-entropy method in numpy with the Rust optimiser's
+  evaluation budget (same populations and iterations), every iteration's candidates in one
+  onnxruntime call — once with the split graphs (context encoded once per step, as the Rust
+  controller does) and once with the fused contract graph ``actp_slip`` (context re-encoded
+  for every candidate, as a straightforward implementation would).
+
+Per method: latency percentiles (ms), the objective ‖ζ‖² of the returned plan, and how often
+the returned plan satisfies the constraints (predicted slip-free by the same model at the
+controller's threshold *and* inside the acceleration bounds). Results are printed and written
+as JSON.
+
+    python benches/bench_controller.py [--models DIR] [--data test.h5] [--steps 40]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import onnxruntime as ort
+from scipy.optimize import minimize
+
+import slipmpc
+from slipmpc.control import default_models_dir
+
+STATE = ("lstm1_h", "lstm1_c", "lstm2_h", "lstm2_c", "last_tactile", "robot_state")
+
+
+def session(path: Path) -> ort.InferenceSession:
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = 1
+    so.inter_op_num_threads = 1
+    so.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    return ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
+
+
+def cases(data: Path | None, steps: int, seed: int) -> list[tuple[np.ndarray, ...]]:
+    """``steps`` (tactile [10,48], robot [10,6], reference [10,6], observed [6]) tuples."""
+    rng = np.random.default_rng(seed)
+    out = []
+    if data is not None:
+        from slipmpc.data import load
+
+        trials = [t for t in load(data) if len(t.twist) >= 30]
+        while len(out) < steps:
+            t = trials[rng.integers(len(trials))]
+            # Prefer moments shortly before and during slip: that is where the optimiser works.
+            slip_at = np.flatnonzero(t.slip)
+            i = int(slip_at[0]) - int(rng.integers(0, 8)) if slip_at.size else 0
+            i = (
+                int(np.clip(i, 10, len(t.twist) - 11))
+                if slip_at.size
+                else int(rng.integers(10, len(t.twist) - 10))
+            )
+            tactile = t.tactile[i - 9 : i + 1, 0].astype(np.float32)
+            robot = t.twist[i - 9 : i + 1].astype(np.float32)
+            reference = t.command[i : i + 10].astype(np.float32)
+            out.append((tactile, robot, reference, robot[-1].copy()))
+        return out
+    for _ in range(steps):
+        tactile = rng.normal(scale=0.3, size=(10, 48)).astype(np.float32)
+        robot = np.tile([0.2, 0.1, 0.0, 0.0, 0.0, 0.0], (10, 1)).astype(np.float32)
+        reference = np.tile([0.35, 0.15, 0.0, 0.0, 0.0, 0.2], (10, 1)).astype(np.float32)
+        out.append((tactile, robot, reference, robot[-1].copy()))
+    return out
+
+
+class Peers:
+    """The two Python optimisers over the same models."""
+
+    def __init__(self, models: Path, config: dict[str, Any]) -> None:
+        self.fused = session(models / "actp_slip.onnx")
+        self.encode = session(models / "actp_encode.onnx")
+        self.rollout = session(models / "actp_rollout_slip.onnx")
+        self.basis = slipmpc.GaussianBasis(config["n_basis"], config["horizon"], config["width"])
+        self.phi = self.basis.matrix
+        self.cfg = config
+        self.lower = np.asarray(config["lower"], np.float32)
+        self.upper = np.asarray(config["upper"], np.float32)
+        self.rng = np.random.default_rng(config["seed"])
+
+    def objective(self, w: np.ndarray) -> float:
+        """‖ζ‖², each coordinate squared and summed."""
+        return float(np.sum((w.reshape(-1, 6).T @ self.phi) ** 2))
+
+    def slip_fused(self, tactile, robot, plan: np.ndarray) -> np.ndarray:
+        return self.fused.run(
+            ["slip_prob"],
+            {
+                "tactile_context": tactile[None],
+                "robot_context": robot[None],
+                "actions": plan[None].astype(np.float32),
+            },
+        )[0][0]
+
+    def trust_constr(self, tactile, robot, reference, observed) -> tuple[np.ndarray, int, float]:
+        evaluations = 0
+
+        def f(w: np.ndarray) -> float:
+            nonlocal evaluations
+            evaluations += 1
+            plan = slipmpc.modulate(reference, w.reshape(3, 6), self.basis)
+            p = self.slip_fused(tactile, robot, plan)
+            zeta = w.reshape(3, 6).T @ self.phi
+            return float(np.mean(zeta**2) + 20.0 * np.mean(np.round(p)))
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            # From w = 0 the objective's gradient is exactly zero (round() is flat and ζ² has
+            # its minimum there), so trust-constr would stop at once; start from a small
+            # seeded perturbation instead, so that it runs its 20 iterations.
+            w0 = self.rng.normal(scale=0.01, size=18)
+            res = minimize(f, w0, method="trust-constr", options={"maxiter": 20})
+        w = res.x.reshape(3, 6)
+        return slipmpc.modulate(reference, w, self.basis), evaluations, self.objective(w)
+
+    def cem(
+        self, tactile, robot, reference, observed, split: bool = True
+    ) -> tuple[np.ndarray, int, float]:
+        cfg = self.cfg
+        state = self.encode.run(
+            list(STATE), {"tactile_context": tactile[None], "robot_context": robot[None]}
+        )
+        feeds = dict(zip(STATE, state, strict=True))
+
+        def slip(plans: np.ndarray) -> np.ndarray:
+            if split:
+                return self.rollout.run(["slip_prob"], feeds | {"actions": plans})[0]
+            n = len(plans)
+            return self.fused.run(
+                ["slip_prob"],
+                {
+                    "tactile_context": np.repeat(tactile[None], n, 0),
+                    "robot_context": np.repeat(robot[None], n, 0),
+                    "actions": plans,
+                },
+            )[0]
+
+        mean = np.zeros((3, 6))
+        std = np.tile(np.asarray(cfg["initial_std"]), (3, 1))
+        best, best_w, best_key, evaluations = reference, np.zeros((3, 6)), (2, np.inf), 0
+        for it in range(cfg["iterations"]):
+            n = max(cfg["elites"], round(cfg["samples"] / cfg["shrink"] ** it))
+            w = mean + std * self.rng.standard_normal((n, 3, 6))
+            w[0] = mean
+            plans = slipmpc.modulate(reference, w.astype(np.float32), self.basis)
+            plans = slipmpc.project_acceleration(plans, observed, self.lower, self.upper)
+            p = slip(plans)
+            evaluations += n
+            feasible = np.all(p < cfg["threshold"], axis=1)
+            cost = np.sum(np.einsum("nkj,kt->ntj", w, self.phi) ** 2, axis=(1, 2))
+            key = np.where(feasible, cost, 1e6 + p.mean(axis=1))
+            order = np.argsort(key)
+            if (0 if feasible[order[0]] else 1, key[order[0]]) < best_key:
+                best_key = (0 if feasible[order[0]] else 1, key[order[0]])
+                best, best_w = plans[order[0]], w[order[0]]
+            elites = w[order[: cfg["elites"]]]
+            mean = 0.1 * mean + 0.9 * elites.mean(axis=0)
+            std = np.maximum(
+                0.1 * std + 0.9 * elites.std(axis=0), 0.05 * np.asarray(cfg["initial_std"])
+            )
+        return best, evaluations, self.objective(best_w)
+
+    def fast_path(self, tactile, robot, reference, observed) -> np.ndarray | None:
+        """The reference (projected) when it is predicted slip-free, as the paper executes."""
+        plan = slipmpc.project_acceleration(reference, observed, self.lower, self.upper)
+        p = self.slip_fused(tactile, robot, plan)
+        return plan if np.all(p < self.cfg["threshold"]) else None
+
+
+def satisfied(peers: Peers, threshold: float, tactile, robot, plan, observed) -> bool:
+    p = peers.slip_fused(tactile, robot, plan)
+    steps = np.diff(np.vstack([observed, plan]), axis=0)
+    in_bounds = np.all(steps >= peers.lower - 1e-5) and np.all(steps <= peers.upper + 1e-5)
+    return bool(np.all(p < threshold) and in_bounds)
+
+
+def summary(times: list[float], objectives: list[float], ok: list[bool], evals: list[int]) -> dict:
+    t = np.asarray(times)
+    return {
+        "p50_ms": float(np.percentile(t, 50)),
+        "p90_ms": float(np.percentile(t, 90)),
+        "p99_ms": float(np.percentile(t, 99)),
+        "mean_objective": float(np.mean(objectives)),
+        "constraints_satisfied": float(np.mean(ok)),
+        "mean_evaluations": float(np.mean(evals)),
+    }
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--models", type=Path, default=None, help="models dir (default: shipped)")
+    ap.add_argument("--variant", default="", help='"" (paper size) or "small"')
+    ap.add_argument("--data", type=Path, default=None, help="HDF5 data set for real contexts")
+    ap.add_argument("--steps", type=int, default=40)
+    ap.add_argument("--peer-steps", type=int, default=10, help="steps for the slow trust-constr")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--threshold",
+        type=float,
+        default=None,
+        help="slip threshold (default: the controller's); set it low to force the full search",
+    )
+    ap.add_argument("--json", type=Path, default=None)
+    args = ap.parse_args()
+    models = args.models or default_models_dir()
+    overrides = {} if args.threshold is None else {"threshold": args.threshold}
+    ctl = slipmpc.ProactiveController.from_pretrained(models, variant=args.variant, **overrides)
+    cfg = ctl.config
+    peers = Peers(models, cfg)
+    data = cases(args.data, args.steps, args.seed)
+    results: dict[str, Any] = {
+        "machine": {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count()},
+        "models": str(models),
+        "config": cfg,
+        "steps": args.steps,
+    }
+
+    rows: dict[str, tuple[list, list, list, list]] = {}
+
+    def record(name: str, fn, subset) -> None:
+        t, o, s, e = [], [], [], []
+        for tactile, robot, reference, observed in subset:
+            t0 = time.perf_counter()
+            plan, n, objective = fn(tactile, robot, reference, observed)
+            t.append((time.perf_counter() - t0) * 1e3)
+            o.append(objective)
+            s.append(satisfied(peers, cfg["threshold"], tactile, robot, plan, observed))
+            e.append(n)
+        rows[name] = (t, o, s, e)
+
+    def rust(tactile, robot, reference, observed):
+        r = ctl.step(tactile, robot, reference, observed)
+        return r.plan, r.evaluations, r.rov
+
+    def with_fast_path(optimiser):
+        def run(tactile, robot, reference, observed):
+            plan = peers.fast_path(tactile, robot, reference, observed)
+            if plan is not None:
+                return plan, 1, 0.0
+            plan, n, objective = optimiser(tactile, robot, reference, observed)
+            return plan, n + 1, objective
+
+        return run
+
+    record("rust_step", rust, data)
+    record("numpy_cem", with_fast_path(peers.cem), data)
+    record(
+        "numpy_cem_fused_graph",
+        with_fast_path(lambda *a: peers.cem(*a, split=False)),
+        data,
+    )
+    record("trust_constr", with_fast_path(peers.trust_constr), data[: args.peer_steps])
+    for name, (t, o, s, e) in rows.items():
+        results[name] = summary(t, o, s, e)
+    results["optimised_share"] = float(np.mean([n > 1 for n in rows["rust_step"][3]]))
+    r, c, tc = results["rust_step"], results["numpy_cem"], results["trust_constr"]
+    results["speedup_p50_vs_numpy_cem"] = c["p50_ms"] / r["p50_ms"]
+    results["speedup_p50_vs_numpy_cem_fused_graph"] = (
+        results["numpy_cem_fused_graph"]["p50_ms"] / r["p50_ms"]
+    )
+    results["speedup_p50_vs_trust_constr"] = tc["p50_ms"] / r["p50_ms"]
+    print(json.dumps(results, indent=1))
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(results, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,114 @@
+//! Latency of one receding-horizon `step` with the ONNX models: the fast path (reference
+//! predicted slip-free, one batch-1 evaluation) and the full optimisation, on 1 and 2 threads.
+//!
+//! Needs the ONNX Runtime library of the onnxruntime wheel and exported models:
+//! `SLIPMPC_ORT_LIBRARY` (default: found through `python3 -c "import onnxruntime"`) and
+//! `SLIPMPC_BENCH_MODELS` (default: `onnx/`, else `target/bench-models`, which `make bench`
+//! fills with randomly initialised paper-size models when no trained ones exist).
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use slipmpc::inference::{SplitSlipModel, load_runtime};
+use slipmpc::{GaussianBasis, OptimiserConfig, ProactiveController};
+use std::hint::black_box;
+
+fn ort_library() -> Option<PathBuf> {
+    if let Ok(p) = std::env::var("SLIPMPC_ORT_LIBRARY") {
+        return Some(PathBuf::from(p));
+    }
+    let out = Command::new("python3")
+        .args([
+            "-c",
+            "import onnxruntime, pathlib; d = pathlib.Path(onnxruntime.__file__).parent / 'capi'; \
+             print(max(d.glob('libonnxruntime.so*'), key=lambda p: len(p.name)))",
+        ])
+        .output()
+        .ok()?;
+    let text = String::from_utf8(out.stdout).ok()?;
+    let path = PathBuf::from(text.trim());
+    path.is_file().then_some(path)
+}
+
+fn models_dir() -> Option<PathBuf> {
+    if let Ok(p) = std::env::var("SLIPMPC_BENCH_MODELS") {
+        return Some(PathBuf::from(p));
+    }
+    ["onnx", "target/bench-models"]
+        .iter()
+        .map(PathBuf::from)
+        .find(|d| d.join("actp_encode.onnx").is_file())
+}
+
+/// Deterministic context and reference (the values only steer which path runs).
+fn inputs() -> (Vec<f32>, Vec<f32>, Vec<f32>, [f32; 6]) {
+    let tactile: Vec<f32> = (0..480)
+        .map(|i| ((i * 37 % 101) as f32 / 101.0 - 0.5) * 0.2)
+        .collect();
+    let robot: Vec<f32> = (0..60)
+        .map(|i| if i % 6 == 0 { 0.2 } else { 0.0 })
+        .collect();
+    let reference: Vec<f32> = (0..10)
+        .flat_map(|_| [0.3, 0.05, 0.0, 0.0, 0.0, 0.1])
+        .collect();
+    (tactile, robot, reference, [0.2, 0.0, 0.0, 0.0, 0.0, 0.0])
+}
+
+fn controller(
+    dir: &Path,
+    threads: usize,
+    threshold: f64,
+) -> Option<ProactiveController<SplitSlipModel>> {
+    let env = load_runtime(&ort_library()?).ok()?;
+    let model = SplitSlipModel::load(
+        env,
+        &dir.join("actp_encode.onnx"),
+        &dir.join("actp_rollout_slip.onnx"),
+        10,
+        threads,
+    )
+    .ok()?;
+    let config = OptimiserConfig {
+        threshold,
+        ..OptimiserConfig::default()
+    };
+    ProactiveController::new(model, &GaussianBasis::default(), config).ok()
+}
+
+fn step(c: &mut Criterion) {
+    let (Some(dir), Some(_)) = (models_dir(), ort_library()) else {
+        eprintln!(
+            "controller bench: no models or ONNX Runtime library; run `make bench` (exports \
+             models into target/bench-models) or set SLIPMPC_BENCH_MODELS / SLIPMPC_ORT_LIBRARY"
+        );
+        return;
+    };
+    eprintln!("controller bench: models from {}", dir.display());
+    let (tactile, robot, reference, observed) = inputs();
+    let mut group = c.benchmark_group("step");
+    group.sample_size(30);
+    for threads in [1, 2] {
+        // Threshold 1.0: nothing is predicted to slip, the reference runs (fast path).
+        // Threshold 1e-6: every plan is predicted to slip, so every iteration runs.
+        for (label, threshold) in [("fast_path", 1.0), ("full", 1e-6)] {
+            let Some(mut ctl) = controller(&dir, threads, threshold) else {
+                eprintln!(
+                    "controller bench: could not load the models in {}",
+                    dir.display()
+                );
+                return;
+            };
+            group.bench_function(format!("{label}/{threads}_thread"), |b| {
+                b.iter(|| {
+                    let r = ctl.step(&tactile, &robot, &reference, &observed);
+                    black_box(r.map(|r| r.command).ok());
+                });
+            });
+        }
+    }
+    group.finish();
+}
+
+criterion_group!(benches, step);
+criterion_main!(benches);
