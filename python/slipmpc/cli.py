@@ -116,7 +116,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
     )
     settings = _settings(args)
     controller = make_controller(name, settings)  # type: ignore[arg-type]
-    log = run_trial(SlipEnv(), controller, spec, SlipDetector(settings.models_dir))  # type: ignore[attr-defined]
+    try:  # the monitor logs slip on the current frames; open loop runs without models too
+        monitor: SlipDetector | None = SlipDetector(settings.models_dir)  # type: ignore[attr-defined]
+    except (ValueError, FileNotFoundError):
+        if name != "open-loop":
+            raise
+        monitor = None
+    log = run_trial(SlipEnv(), controller, spec, monitor)
     m = log.metrics
     print(
         f"{name} on {spec.object_name}, {spec.motion.upper()} {spec.profile}: RTS {m.rts}, "

@@ -75,7 +75,7 @@ class OpenLoopController:
 
     def act(self, history: History) -> Action:
         """``reference[t]`` (zeros past the end)."""
-        twist = history.reference_window(1)[0].astype(np.float64)
+        twist = history.reference_now()
         return Action(twist, None, StepInfo())
 
 
@@ -137,7 +137,7 @@ class GripForceController:
             self._command = min(self.config.max_force, self._command + self.config.force_step)
             force = self._command
         elapsed = (time.perf_counter() - t0) * 1e3
-        twist = history.reference_window(1)[0].astype(np.float64)
+        twist = history.reference_now()
         info = StepInfo(slip_now=p, detected=detected, elapsed_ms=elapsed)
         return Action(twist, force, info)
 

@@ -89,6 +89,13 @@ class History:
         """[n, 6] float32 measured twists ``t-n+1..t`` (m/s, rad/s), oldest first."""
         return np.stack([o.twist for o in self._window(n)]).astype(np.float32)
 
+    def reference_now(self) -> NDArray[np.float64]:
+        """[6] float64 ``reference[t]`` (zeros once the motion has ended)."""
+        t = self.step
+        if t < len(self.reference):
+            return np.array(self.reference[t], dtype=np.float64)
+        return np.zeros(6)
+
     def reference_window(self, h: int = HORIZON) -> NDArray[np.float32]:
         """[h, 6] float32 ``reference[t:t+h]``, padded by its last row (zeros past the end)."""
         return reference_window(self.reference, self.step, h)

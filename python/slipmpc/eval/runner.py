@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 
 from slipmpc.control.baselines import SlipDetector
 from slipmpc.control.interface import HORIZON, Controller, History, TrialInfo
-from slipmpc.sim.env import SlipEnv
+from slipmpc.sim.env import MAX_ANGULAR_SPEED, MAX_LINEAR_SPEED, SlipEnv
 from slipmpc.sim.objects import ObjectSpec
 from slipmpc.sim.trajectories import DEFAULT_GOAL, DEFAULT_START, MOTIONS, PROFILES
 
@@ -117,6 +117,7 @@ class TrialLog:
         grip_command: [T] commanded grip force, N (NaN when not commanded this step).
         rov, iterations, evaluations, feasible, optimised, elapsed_ms: [T] optimiser
             statistics.
+        saturated: [T] the command was scaled into the Panda's Cartesian speed limits.
         dropped: the object left the grasp.
         steps: control steps of the whole reference.
         metrics: the trial's :class:`TrialMetrics`.
@@ -143,6 +144,7 @@ class TrialLog:
     feasible: NDArray[np.bool_]
     optimised: NDArray[np.bool_]
     elapsed_ms: NDArray[np.float64]
+    saturated: NDArray[np.bool_]
     dropped: bool
     steps: int
     metrics: TrialMetrics
@@ -166,6 +168,7 @@ class TrialLog:
         "feasible",
         "optimised",
         "elapsed_ms",
+        "saturated",
     )
 
     def to_json(self, tactile: bool = False) -> dict[str, Any]:
@@ -188,6 +191,20 @@ def _jsonable(a: NDArray[Any]) -> Any:
         obj[np.isnan(a)] = None
         return obj.tolist()
     return a.tolist()
+
+
+def saturate(twist: NDArray[np.float64], margin: float = 0.98) -> tuple[NDArray[np.float64], bool]:
+    """Scale the linear and angular parts of ``twist`` [6] into the Panda's Cartesian speed
+    limits (times ``margin``), as the robot's low-level interface does; returns the twist and
+    whether it was scaled."""
+    out = np.array(twist, dtype=np.float64)
+    scaled = False
+    for sl, lim in ((slice(0, 3), MAX_LINEAR_SPEED), (slice(3, 6), MAX_ANGULAR_SPEED)):
+        n = float(np.linalg.norm(out[sl]))
+        if n > margin * lim:
+            out[sl] *= margin * lim / n
+            scaled = True
+    return out, scaled
 
 
 def run_trial(
@@ -241,11 +258,13 @@ def run_trial(
         if monitor is not None and np.isnan(p_now):
             p_now = monitor.probability(hist.tactile_context())
         rows["tactile"].append(obs.tactile.astype(np.float32))
-        obs = env.step(action.twist, action.force)
+        twist, scaled = saturate(action.twist)
+        obs = env.step(twist, action.force)
         hist.observations.append(obs)
         rows["time"].append(obs.time)
         rows["reference"].append(reference[t])
-        rows["command"].append(np.asarray(action.twist, dtype=np.float64))
+        rows["command"].append(twist)
+        rows["saturated"].append(scaled)
         rows["measured"].append(obs.twist)
         rows["slip_pred"].append(nan_h if info.slip_pred is None else info.slip_pred)
         rows["slip_now"].append(p_now)
@@ -266,6 +285,7 @@ def run_trial(
         "slip": np.bool_,
         "feasible": np.bool_,
         "optimised": np.bool_,
+        "saturated": np.bool_,
         "iterations": np.int64,
         "evaluations": np.int64,
         "tactile": np.float32,
@@ -308,4 +328,5 @@ __all__ = [
     "normalise_motion",
     "normalise_profile",
     "run_trial",
+    "saturate",
 ]

@@ -1,0 +1,126 @@
+"""CLI smoke tests: run (JSON keys), demo, experiment, delegation; bad arguments exit non-zero
+with messages listing the valid choices."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from slipmpc.cli import main
+
+SHORT = ["--start", "0.4,-0.3,0.3", "--goal", "0.35,-0.19,0.3"]
+
+
+@pytest.fixture(scope="module")
+def models(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from slipmpc.models import export_random
+
+    out = tmp_path_factory.mktemp("tiny_models_cli")
+    export_random(out, hidden=16, seed=5)
+    return out
+
+
+@pytest.mark.parametrize("controller", ["open-loop", "grip-force", "reactive-traj", "proactive"])
+def test_run_writes_metrics_and_series(controller: str, models: Path, tmp_path: Path) -> None:
+    out = tmp_path / "run.json"
+    png = tmp_path / "run.png"
+    argv = ["run", "--controller", controller, "--object", "Cup-a-Soup", "--motion", "tm1"]
+    argv += [*SHORT, "--seed", "2", "--json", str(out), "--plot", str(png)]
+    assert main([*argv, "--models-dir", str(models)]) == 0
+    d = json.loads(out.read_text())
+    assert {"rts", "mor_deg", "drt", "rov", "et_ms"} <= set(d)
+    assert d["controller"] == controller
+    assert d["trial"]["motion"] == "TM-1"
+    assert d["trial"]["object"] == "CupASoup"
+    n = len(d["series"]["rotation_deg"])
+    assert n > 5
+    assert len(d["series"]["command"]) == n
+    assert len(d["series"]["reference"][0]) == 6
+    assert png.stat().st_size > 1000
+
+
+def test_run_accepts_a_toml_object(models: Path, tmp_path: Path) -> None:
+    toml = tmp_path / "tea.toml"
+    toml.write_text('name = "Tea"\nsize = [0.08, 0.05, 0.15]\nmass = 0.25\n')
+    out = tmp_path / "tea.json"
+    argv = ["run", "--controller", "open-loop", "--object", str(toml), "--motion", "TM-2"]
+    assert main([*argv, "--profile", "Quintic", *SHORT, "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["trial"]["object"] == "Tea"
+
+
+def test_demo_prints_a_table_and_saves_a_figure(
+    models: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    png = tmp_path / "demo.png"
+    assert main(["demo", "--models-dir", str(models), "--plot", str(png)]) == 0
+    text = capsys.readouterr().out
+    for name in ("open-loop", "grip-force", "reactive-traj", "proactive"):
+        assert name in text
+    assert "RTS" in text
+    assert png.stat().st_size > 1000
+
+
+def test_experiment_reactive_vs_proactive_writes_json_md_png(models: Path, tmp_path: Path) -> None:
+    argv = ["experiment", "reactive-vs-proactive", "--out", str(tmp_path), "--repeats", "1"]
+    assert main([*argv, "--workers", "1", "--quiet", "--models-dir", str(models)]) == 0
+    d = json.loads((tmp_path / "reactive_vs_proactive.json").read_text())
+    assert set(d["aggregate"]) == {"open-loop", "reactive-traj", "proactive"}
+    assert len(d["trials"]) == 3
+    assert "| Control |" in (tmp_path / "reactive_vs_proactive.md").read_text()
+    assert (tmp_path / "reactive_vs_proactive.png").is_file()
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["run", "--controller", "pid", "--object", "Domino"], "valid controllers"),
+        (["run", "--controller", "proactive", "--object", "Brick"], "valid names"),
+        (
+            ["run", "--controller", "open-loop", "--object", "Domino", "--motion", "TM-7"],
+            "valid motions: TM-1, TM-2, TM-3",
+        ),
+        (
+            ["run", "--controller", "open-loop", "--object", "Domino", "--profile", "sine"],
+            "valid profiles",
+        ),
+        (
+            ["run", "--controller", "open-loop", "--object", "Domino", "--start", "0.4,-0.3"],
+            "x,y,z",
+        ),
+        (["run", "--controller", "open-loop", "--object", "Domino", "--goal", "a,b,c"], "x,y,z"),
+        (["experiment", "table9", "--out", "/tmp/x"], "invalid choice"),
+    ],
+)
+def test_bad_arguments_exit_nonzero_with_clear_messages(
+    argv: list[str], needle: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    try:
+        code = main(argv)
+    except SystemExit as exc:  # argparse errors
+        code = int(exc.code or 0)
+    assert code != 0
+    assert needle in capsys.readouterr().err
+
+
+def test_missing_models_directory_is_a_clear_error(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    argv = ["run", "--controller", "proactive", "--object", "Domino"]
+    assert main([*argv, "--models-dir", str(tmp_path / "nope")]) != 0
+    assert "does not exist" in capsys.readouterr().err
+
+
+def test_console_help_and_delegated_help() -> None:
+    for sub in ("demo", "run", "experiment", "train", "export", "evaluate-models"):
+        r = subprocess.run(
+            [sys.executable, "-m", "slipmpc.cli", sub, "--help"],
+            capture_output=True,
+            text=True,
+            check=False,
+        )
+        assert r.returncode == 0, (sub, r.stderr)
+        assert "usage: slipmpc" in r.stdout

@@ -1,0 +1,120 @@
+"""Short closed-loop runs of each controller with tiny random models (real MuJoCo + ORT)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from slipmpc.control.baselines import GripForceController, SlipDetector
+from slipmpc.control.factory import CONTROLLERS, ControllerSettings, make_controller
+from slipmpc.control.interface import HORIZON, Controller
+from slipmpc.eval.parallel import Job, run_jobs
+from slipmpc.eval.runner import TrialSpec, run_trial
+from slipmpc.sim.env import SlipEnv
+
+# A short TM-1 (0.12 m): about 13 control steps.
+SHORT = {"start": (0.4, -0.3, 0.3), "goal": (0.35, -0.19, 0.3)}
+
+
+@pytest.fixture(scope="module")
+def models(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from slipmpc.models import export_random
+
+    out = tmp_path_factory.mktemp("tiny_models")
+    export_random(out, hidden=16, seed=3)
+    return out
+
+
+@pytest.fixture(scope="module")
+def env() -> SlipEnv:
+    return SlipEnv()
+
+
+def _spec(**kw: object) -> TrialSpec:
+    args: dict[str, object] = {"profile": "trapezoid", "seed": 1, **SHORT, **kw}
+    return TrialSpec("Domino", "TM-1", **args)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("name", CONTROLLERS)
+def test_each_controller_runs_a_short_trial(name: str, models: Path, env: SlipEnv) -> None:
+    ctl = make_controller(name, ControllerSettings(models_dir=str(models)))
+    assert isinstance(ctl, Controller)
+    log = run_trial(env, ctl, _spec(), SlipDetector(models))
+    t = len(log.time)
+    assert log.steps == len(env.reference)
+    assert t == log.steps or log.dropped  # random models may bend the motion wildly
+    assert 8 <= t <= 30
+    assert log.command.shape == log.reference.shape == log.measured.shape == (t, 6)
+    assert log.tactile.shape == (t, 2, 48)
+    assert log.slip_pred.shape == (t, HORIZON)
+    assert np.all((log.slip_now >= 0.0) & (log.slip_now <= 1.0))
+    missing = log.steps - t if log.dropped else 0
+    assert log.metrics.rts == int(np.sum(np.abs(log.rotation_deg) > 6.0)) + missing
+    assert log.metrics.mor_deg == pytest.approx(np.abs(log.rotation_deg).max())
+    if name == "open-loop":
+        np.testing.assert_allclose(log.command, log.reference)
+        assert log.metrics.drt == pytest.approx(0.0, abs=1e-9)
+    if name in ("proactive", "reactive-traj"):
+        assert np.all(log.elapsed_ms > 0.0)
+        assert log.controller_config["threshold"] == pytest.approx(0.5)
+    if name in ("proactive", "reactive-traj"):
+        assert np.all(np.isfinite(log.slip_pred))
+    else:
+        assert np.all(np.isnan(log.slip_pred))
+
+
+def test_grip_force_rises_to_the_limit_when_slip_is_always_detected(
+    models: Path, env: SlipEnv
+) -> None:
+    ctl = make_controller(
+        "grip-force",
+        ControllerSettings(models_dir=str(models), grip={"threshold": 1e-6, "force_step": 5.0}),
+    )
+    assert isinstance(ctl, GripForceController)
+    log = run_trial(env, ctl, _spec())
+    assert log.detected.all()
+    cmds = log.grip_command[~np.isnan(log.grip_command)]
+    np.testing.assert_allclose(cmds[:3], [11.0, 16.0, 21.0])
+    assert cmds.max() == pytest.approx(ctl.config.max_force)
+    # the applied force lags the command (dead time, lag, rate limit) but rises
+    assert log.grip_force[0] < 11.0
+    assert log.grip_force[-1] > 30.0
+    assert np.all(np.diff(log.grip_force) >= -1e-9)
+
+
+def test_grip_force_never_detected_keeps_the_force(models: Path, env: SlipEnv) -> None:
+    ctl = make_controller(
+        "grip-force", ControllerSettings(models_dir=str(models), grip={"threshold": 0.999999})
+    )
+    log = run_trial(env, ctl, _spec())
+    assert not log.detected.any()
+    assert np.all(np.isnan(log.grip_command))
+    np.testing.assert_allclose(log.grip_force, 6.0)
+
+
+def test_proactive_optimises_when_the_threshold_is_low(models: Path, env: SlipEnv) -> None:
+    ctl = make_controller(
+        "proactive", ControllerSettings(models_dir=str(models), trajectory={"threshold": 0.01})
+    )
+    log = run_trial(env, ctl, _spec())
+    assert log.optimised.any()
+    assert log.evaluations[log.optimised].min() > 1
+    assert log.metrics.drt > 0.0
+
+
+def test_run_jobs_in_two_processes_keeps_job_order(models: Path) -> None:
+    jobs = [
+        Job("open-loop", _spec(seed=0)),
+        Job("proactive", _spec(seed=1), keep_series=True),
+        Job("open-loop", _spec(profile="quintic")),
+        Job("grip-force", _spec(seed=2), '{"grip": {"force_step": 2.0}}', tag="fs2"),
+    ]
+    res = run_jobs(jobs, ControllerSettings(models_dir=str(models)), workers=2, progress=False)
+    assert [r.job for r in res] == jobs
+    assert res[1].series is not None
+    assert res[0].series is None
+    assert res[3].config["force_step"] == 2.0
+    assert res[3].row()["tag"] == "fs2"
+    assert {"rts", "mor_deg", "drt", "rov", "et_ms"} <= set(res[2].metrics)

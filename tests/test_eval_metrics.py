@@ -1,0 +1,125 @@
+"""Metrics on hand-made series with known answers; history padding; name normalisation."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from slipmpc.control.interface import History, reference_window
+from slipmpc.eval.metrics import aggregate, drt, mor, reduction, rts, stat, trial_metrics
+from slipmpc.eval.runner import TrialSpec, motion_label, normalise_motion, saturate
+from slipmpc.sim.env import MAX_ANGULAR_SPEED, MAX_LINEAR_SPEED, Observation
+
+
+def test_rts_counts_steps_strictly_over_six_degrees() -> None:
+    rot = [0.0, 5.9, 6.0, 6.01, -7.5, 12.0, -6.0, 3.0]
+    assert rts(rot) == 3  # 6.01, -7.5, 12.0; exactly ±6 is not slip
+    assert rts([]) == 0
+    assert rts(rot, threshold_deg=3.0) == 6
+
+
+def test_mor_is_max_absolute_rotation() -> None:
+    assert mor([1.0, -9.25, 4.0]) == pytest.approx(9.25)
+    assert mor([]) == 0.0
+
+
+def test_drt_sums_euclidean_distances() -> None:
+    ref = np.zeros((3, 6))
+    exe = np.zeros((3, 6))
+    exe[0, :2] = [3.0, 4.0]  # 5
+    exe[1, 3] = -2.0  # 2
+    exe[2] = 1.0  # sqrt(6)
+    assert drt(ref, exe) == pytest.approx(7.0 + math.sqrt(6.0))
+    assert drt(ref, ref) == 0.0
+    with pytest.raises(ValueError, match=r"\[T, 6\]"):
+        drt(np.zeros((3, 6)), np.zeros((2, 6)))
+
+
+def test_trial_metrics_rov_et_means_and_drop_penalty() -> None:
+    rot = np.array([1.0, 7.0, 8.0])
+    ref = np.zeros((3, 6))
+    exe = np.zeros((3, 6))
+    exe[1, 0] = 0.5
+    m = trial_metrics(rot, ref, exe, [0.0, 0.3, 0.9], [1.0, 2.0, 6.0], steps=10, dropped=True)
+    assert m.rts == 2 + 7  # two slipping steps + seven steps never executed after the drop
+    assert m.mor_deg == pytest.approx(8.0)
+    assert m.drt == pytest.approx(0.5)
+    assert m.rov == pytest.approx(0.4)
+    assert m.et_ms == pytest.approx(3.0)
+    assert m.dropped
+    kept = trial_metrics(rot, ref, exe, [0, 0, 0], [0, 0, 0], steps=10, dropped=False)
+    assert kept.rts == 2
+    assert set(m.to_dict()) >= {"rts", "mor_deg", "drt", "rov", "et_ms"}
+    with pytest.raises(ValueError, match="steps"):
+        trial_metrics(rot, ref, exe, [0, 0, 0], [0, 0, 0], steps=2)
+
+
+def test_aggregate_and_reduction() -> None:
+    rows = [
+        {"rts": 2, "mor_deg": 4.0, "drt": 1.0, "rov": 0.0, "et_ms": 1.0},
+        {"rts": 4, "mor_deg": 8.0, "drt": 3.0, "rov": 1.0, "et_ms": 3.0},
+    ]
+    s = aggregate(rows)
+    assert s["rts"].mean == 3.0
+    assert s["rts"].std == 1.0
+    assert s["mor_deg"].fmt(1) == "6.0±2.0"
+    assert stat([]).fmt() == "-"
+    assert reduction(10.0, 2.0) == pytest.approx(0.8)
+    assert math.isnan(reduction(0.0, 1.0))
+
+
+def _obs(k: float) -> Observation:
+    return Observation(
+        tactile=np.full((2, 48), k),
+        twist=np.full(6, k),
+        hand_pos=np.zeros(3),
+        hand_quat=np.array([1.0, 0, 0, 0]),
+        rotation_deg=0.0,
+        slip=False,
+        time=0.0,
+        step=int(k),
+        done=False,
+        dropped=False,
+        grip_force=6.0,
+    )
+
+
+def test_history_pads_context_with_first_observation_and_reference_with_last_row() -> None:
+    ref = np.arange(12 * 6, dtype=float).reshape(12, 6)
+    h = History(ref, [_obs(0.0), _obs(1.0), _obs(2.0)])
+    tc = h.tactile_context()
+    assert tc.shape == (10, 48)
+    assert tc.dtype == np.float32
+    assert np.all(tc[:8] == 0.0)
+    assert np.all(tc[8] == 1.0)
+    assert np.all(tc[9] == 2.0)
+    assert np.all(h.robot_context()[-1] == 2.0)
+    w = h.reference_window()  # t = 2: rows 2..11 exist
+    np.testing.assert_array_equal(w, ref[2:12])
+    w = reference_window(ref, 8)  # rows 8..11, then row 11 repeated
+    np.testing.assert_array_equal(w[:4], ref[8:12])
+    np.testing.assert_array_equal(w[4:], np.repeat(ref[11:12], 6, axis=0))
+    assert np.all(reference_window(ref, 12) == 0.0)
+
+
+def test_motion_names_are_case_insensitive_and_errors_list_choices() -> None:
+    for text in ("TM-1", "tm1", "Tm_1", " tm-1 "):
+        assert normalise_motion(text) == "tm1"
+    assert motion_label("tm3") == "TM-3"
+    with pytest.raises(ValueError, match="valid motions: TM-1, TM-2, TM-3"):
+        normalise_motion("TM-4")
+    with pytest.raises(ValueError, match="valid profiles"):
+        TrialSpec("Domino", "tm1", "septic")
+
+
+def test_saturate_scales_into_panda_limits() -> None:
+    tw, scaled = saturate(np.array([3.0, 0, 0, 0, 0, 5.0]))
+    assert scaled
+    assert np.linalg.norm(tw[:3]) <= MAX_LINEAR_SPEED
+    assert np.linalg.norm(tw[3:]) <= MAX_ANGULAR_SPEED
+    small = np.array([0.1, 0.2, 0, 0, 0, 0.3])
+    tw, scaled = saturate(small)
+    assert not scaled
+    np.testing.assert_array_equal(tw, small)
