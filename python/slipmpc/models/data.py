@@ -22,8 +22,8 @@ def load_trials(
 ) -> list[Trial]:
     """Read every trial of one or more data set files written by ``slipmpc collect``.
 
-    Trial ids are the group names (``trial_00000`` ...), prefixed by the file stem when
-    several files are given.
+    Trial ids are ``<file stem>/<group name>`` (``train600/trial_00000``), so ids from
+    several files never collide and a run's ``split.json`` matches whichever files are read.
 
     Raises:
         ModelFileError: a file is missing, not HDF5 or not in the data set layout.
@@ -37,7 +37,7 @@ def load_trials(
         p = Path(path)
         try:
             for td in iter_trials(p):
-                tid = td.name if len(paths) == 1 else f"{p.stem}/{td.name}"
+                tid = f"{p.stem}/{td.name}"
                 trials.append(
                     Trial(
                         trial_id=tid,

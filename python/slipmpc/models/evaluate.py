@@ -156,6 +156,13 @@ def evaluate_models(
     actp = load_session(actp_path, "actp", threads)
     clf = load_session(classifier_path, "slip_classifier", threads)
     seen = set(split["train"]) if split else set()
+    if split is not None:
+        known = set(split["train"]) | set(split["val"]) | set(split["test"])
+        if not known & {t.trial_id for t in trials}:
+            raise InputError(
+                "none of the trial ids in the split file occur in the data; pass the data "
+                "set the run was trained on (ids look like 'train600/trial_00000')"
+            )
     groups: dict[str, list[Trial]] = {}
     for t in trials:
         if t.trial_id not in seen:
