@@ -203,3 +203,28 @@ def test_missing_and_malformed_model_files(tmp_path: Path, random_dir: tuple[Pat
     loaded, _ = load_model(tmp_path / "a.pt", "actp")
     assert isinstance(loaded, ACTP)
     assert loaded.config.hidden == 8
+
+
+def test_metrics_and_lead_time_definitions() -> None:
+    from slipmpc.models.evaluate import lead_times
+    from slipmpc.models.metrics import horizon_metrics, prf
+
+    m = prf([1, 1, 0, 0, 1], [1, 0, 0, 1, 1])
+    assert (m["tp"], m["fp"], m["fn"], m["tn"]) == (2, 1, 1, 1)
+    assert m["precision"] == pytest.approx(2 / 3)
+    assert m["recall"] == pytest.approx(2 / 3)
+    assert prf([0, 0], [0, 0])["f1"] is None  # undefined, not a flattering 1.0
+    prob = np.array([[0.1, 0.9, 0.2], [0.2, 0.1, 0.3]])
+    tgt = np.array([[0, 0, 1], [0, 0, 0]], dtype=bool)
+    h = horizon_metrics(prob, tgt)
+    assert h["anywhere"]["tp"] == 1  # slip predicted at step 2, happens at step 3: a hit
+    assert h["all_steps"]["tp"] == 0
+    assert h["per_step"][1]["fp"] == 1
+    slip = np.zeros(40, dtype=bool)
+    slip[20:25] = True
+    proactive = np.zeros(40, dtype=bool)
+    proactive[14] = True  # warned 6 steps ahead
+    reactive = np.zeros(40, dtype=bool)
+    reactive[22] = True  # detected 2 steps after onset
+    (ev,) = lead_times(proactive, reactive, slip)
+    assert ev == {"onset": 20, "proactive": 14, "reactive": 22}
