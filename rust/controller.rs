@@ -116,7 +116,7 @@ impl<M: ContextualSlipModel> ProactiveController<M> {
         ensure_finite("observed", &observed)?;
         self.model.set_context(tactile_context, robot_context)?;
         let plan = self.optimiser.projected_reference(reference, &observed)?;
-        self.model.evaluate(&plan, 1, &mut self.slip)?;
+        self.model.evaluate_one(&plan, &mut self.slip)?;
         let threshold = self.optimiser.config().threshold;
         if self.slip.iter().all(|&p| f64::from(p) < threshold) {
             // The next optimisation, if any, starts from the reference again.

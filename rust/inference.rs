@@ -257,19 +257,32 @@ pub trait ContextualSlipModel: SlipEvaluator {
     fn set_context(&mut self, tactile: &[f32], robot: &[f32]) -> Result<()>;
     /// Horizon the model predicts over.
     fn horizon(&self) -> usize;
+    /// Slip per step of one plan (the fast path's check of the reference); a model may use a
+    /// cheaper route for a single plan than for a batch.
+    fn evaluate_one(&mut self, plan: &[f32], slip_prob: &mut [f32]) -> Result<()> {
+        self.evaluate(plan, 1, slip_prob)
+    }
 }
 
 /// ACTP split at the actions: the context is encoded once per step (`actp_encode.onnx`), then
 /// candidates are rolled out and classified together (`actp_rollout_slip.onnx`).
+///
+/// The encoding is lazy: a step that ends on the fast path checks the reference with the
+/// fused graph (`actp_slip.onnx`, one call) when it is attached ([`Self::with_fused`]) and
+/// never encodes.
 #[derive(Debug)]
 pub struct SplitSlipModel {
     encode: OnnxModel,
     rollout: OnnxModel,
+    fused: Option<OnnxModel>,
     horizon: usize,
     /// The encoded state, `STATE_NAMES` order, each `[1, dim]`.
     state: Vec<Vec<f32>>,
     state_dims: Vec<usize>,
+    tactile: Vec<f32>,
+    robot: Vec<f32>,
     has_context: bool,
+    encoded: bool,
     scratch_pred: Vec<f32>,
 }
 
@@ -321,16 +334,41 @@ impl SplitSlipModel {
             state_dims,
             encode,
             rollout,
+            fused: None,
             horizon,
+            tactile: Vec::with_capacity(CONTEXT * TACTILE_DIM),
+            robot: Vec::with_capacity(CONTEXT * TWIST_DIM),
             has_context: false,
+            encoded: false,
             scratch_pred: Vec::new(),
         })
     }
-}
 
-impl ContextualSlipModel for SplitSlipModel {
-    fn set_context(&mut self, tactile: &[f32], robot: &[f32]) -> Result<()> {
-        check_context(tactile, robot)?;
+    /// Attaches the fused forward model + classifier (`actp_slip.onnx`) for single-plan checks.
+    pub fn with_fused(mut self, env: &Environment, fused: &Path, threads: usize) -> Result<Self> {
+        let model = OnnxModel::load(
+            env,
+            fused,
+            &["tactile_context", "robot_context", "actions"],
+            &["tactile_pred", "slip_prob"],
+            threads,
+        )?;
+        model.expect_dim("actions", 1, self.horizon, "horizon")?;
+        self.fused = Some(model);
+        Ok(self)
+    }
+
+    fn ensure_encoded(&mut self) -> Result<()> {
+        if !self.has_context {
+            return Err(SlipMpcError::parameter(
+                "context",
+                "must be set (set_context) before evaluating plans",
+                "none",
+            ));
+        }
+        if self.encoded {
+            return Ok(());
+        }
         let ts = [1, CONTEXT, TACTILE_DIM];
         let rs = [1, CONTEXT, TWIST_DIM];
         let (a, rest) = self.state.split_at_mut(1);
@@ -347,18 +385,34 @@ impl ContextualSlipModel for SplitSlipModel {
             (STATE_NAMES[5], f[0].as_mut_slice()),
         ];
         self.encode
-            .run(&[(&ts, tactile), (&rs, robot)], &mut outputs)?;
+            .run(&[(&ts, &self.tactile), (&rs, &self.robot)], &mut outputs)?;
+        self.encoded = true;
+        Ok(())
+    }
+}
+
+impl ContextualSlipModel for SplitSlipModel {
+    fn set_context(&mut self, tactile: &[f32], robot: &[f32]) -> Result<()> {
+        check_context(tactile, robot)?;
+        self.tactile.clear();
+        self.tactile.extend_from_slice(tactile);
+        self.robot.clear();
+        self.robot.extend_from_slice(robot);
         self.has_context = true;
+        self.encoded = false;
         Ok(())
     }
 
     fn horizon(&self) -> usize {
         self.horizon
     }
-}
 
-impl SlipEvaluator for SplitSlipModel {
-    fn evaluate(&mut self, plans: &[f32], count: usize, slip_prob: &mut [f32]) -> Result<()> {
+    fn evaluate_one(&mut self, plan: &[f32], slip_prob: &mut [f32]) -> Result<()> {
+        let c = self.horizon;
+        check_batch(plan, 1, c, slip_prob)?;
+        let Some(fused) = self.fused.as_mut() else {
+            return self.evaluate(plan, 1, slip_prob);
+        };
         if !self.has_context {
             return Err(SlipMpcError::parameter(
                 "context",
@@ -366,6 +420,24 @@ impl SlipEvaluator for SplitSlipModel {
                 "none",
             ));
         }
+        self.scratch_pred.resize(c * TACTILE_DIM, 0.0);
+        fused.run(
+            &[
+                (&[1, CONTEXT, TACTILE_DIM], &self.tactile),
+                (&[1, CONTEXT, TWIST_DIM], &self.robot),
+                (&[1, c, TWIST_DIM], plan),
+            ],
+            &mut [
+                ("slip_prob", slip_prob),
+                ("tactile_pred", self.scratch_pred.as_mut_slice()),
+            ],
+        )
+    }
+}
+
+impl SlipEvaluator for SplitSlipModel {
+    fn evaluate(&mut self, plans: &[f32], count: usize, slip_prob: &mut [f32]) -> Result<()> {
+        self.ensure_encoded()?;
         let c = self.horizon;
         check_batch(plans, count, c, slip_prob)?;
         let shapes: Vec<[usize; 2]> = self.state_dims.iter().map(|&d| [1, d]).collect();

@@ -642,9 +642,11 @@ fn f32_input(what: &str, obj: &Bound<'_, PyAny>, shape: &[usize]) -> PyResult<Ve
 impl PyControllerCore {
     /// `mode` "split": `model_a` = actp_encode.onnx, `model_b` = actp_rollout_slip.onnx;
     /// "contract": `model_a` = actp.onnx, `model_b` = slip_classifier.onnx;
-    /// "reactive": `model_a` = slip_classifier.onnx (`model_b` unused).
+    /// "reactive": `model_a` = slip_classifier.onnx (`model_b` unused). `fused`
+    /// (actp_slip.onnx, split mode only) checks the reference in one call on the fast path.
     #[new]
-    #[pyo3(signature = (runtime_library, mode, model_a, model_b, threads = 1, config = None))]
+    #[pyo3(signature = (runtime_library, mode, model_a, model_b, threads = 1, config = None, fused = None))]
+    #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
         runtime_library: PathBuf,
@@ -653,6 +655,7 @@ impl PyControllerCore {
         model_b: PathBuf,
         threads: i64,
         config: Option<&Bound<'_, PyDict>>,
+        fused: Option<PathBuf>,
     ) -> PyResult<Self> {
         let (config, basis) = parse_config(config)?;
         let threads = usize::try_from(threads)
@@ -665,11 +668,16 @@ impl PyControllerCore {
         let inner = py.detach(move || -> Result<AnyController, SlipMpcError> {
             let env = load_runtime(&runtime_library)?;
             match mode.as_str() {
-                "split" => Ok(AnyController::Split(ProactiveController::new(
-                    SplitSlipModel::load(env, &model_a, &model_b, horizon, threads)?,
-                    &b2,
-                    c2,
-                )?)),
+                "split" => {
+                    let mut model =
+                        SplitSlipModel::load(env, &model_a, &model_b, horizon, threads)?;
+                    if let Some(fused) = &fused {
+                        model = model.with_fused(env, fused, threads)?;
+                    }
+                    Ok(AnyController::Split(ProactiveController::new(
+                        model, &b2, c2,
+                    )?))
+                }
                 "contract" => Ok(AnyController::Contract(ProactiveController::new(
                     ContractSlipModel::load(env, &model_a, &model_b, horizon, threads)?,
                     &b2,

@@ -142,6 +142,7 @@ class ControllerCore:
         model_b: str,
         threads: int = 1,
         config: dict[str, Any] | None = None,
+        fused: str | None = None,
     ) -> ControllerCore: ...
     def step(
         self,

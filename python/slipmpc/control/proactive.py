@@ -55,6 +55,37 @@ def model_files(models_dir: str | Path, variant: str = "") -> tuple[str, Path, P
     )
 
 
+THRESHOLD_KEY = "slip_threshold_recall90"
+"""ONNX metadata key of the operating threshold calibrated on validation data at training."""
+
+
+def slip_threshold(model: Path) -> float | None:
+    """The calibrated slip threshold stored in ``model``'s metadata, if any.
+
+    Training picks the largest threshold whose "slip anywhere in the horizon" recall on the
+    validation split reaches 0.9 (the conservative operating point the paper asks for);
+    ``from_pretrained`` uses it unless ``threshold=`` is given.
+    """
+    import onnxruntime as ort
+
+    try:
+        meta = ort.InferenceSession(str(model), providers=["CPUExecutionProvider"]).get_modelmeta()
+    except Exception as e:  # onnxruntime raises several types for unreadable files
+        raise ModelFileError(f"model {model}: onnxruntime cannot read it: {e}") from e
+    value = meta.custom_metadata_map.get(THRESHOLD_KEY)
+    if value is None:
+        return None
+    try:
+        threshold = float(value)
+    except ValueError as e:
+        raise ModelFileError(
+            f"model {model}: metadata {THRESHOLD_KEY}={value!r} is not a number"
+        ) from e
+    if not 0.0 < threshold <= 1.0:
+        raise ModelFileError(f"model {model}: metadata {THRESHOLD_KEY}={threshold} not in (0, 1]")
+    return threshold
+
+
 class ProactiveController:
     """Receding-horizon proactive slip controller (Rust core, ONNX Runtime inference).
 
@@ -88,7 +119,8 @@ class ProactiveController:
             variant: ``""`` (paper-size models) or ``"small"`` (``*_small.onnx``).
             **config: optimiser settings, see :attr:`config` for the keys and defaults
                 (``samples``, ``iterations``, ``elites``, ``threshold``, ``lower``/``upper``
-                per-step twist change bounds, ``seed``, ...).
+                per-step twist change bounds, ``seed``, ...). ``threshold`` defaults to the
+                calibrated value in the models' metadata (:func:`slip_threshold`), else 0.5.
 
         Raises:
             ModelFileError: models missing or not honouring the I/O contract.
@@ -97,8 +129,20 @@ class ProactiveController:
         """
         root = default_models_dir() if models_dir is None else Path(models_dir)
         mode, first, second = model_files(root, variant)
+        suffix = f"_{variant}" if variant else ""
+        fused = root / f"actp_slip{suffix}.onnx"
+        if "threshold" not in config:
+            calibrated = slip_threshold(second)
+            if calibrated is not None:
+                config["threshold"] = calibrated
         core = ControllerCore(
-            str(onnxruntime_library()), mode, str(first), str(second), threads, config
+            str(onnxruntime_library()),
+            mode,
+            str(first),
+            str(second),
+            threads,
+            config,
+            str(fused) if mode == "split" and fused.is_file() else None,
         )
         return cls(core, (first, second))
 
@@ -169,6 +213,10 @@ class ReactiveTrajectoryController(ProactiveController):
         root = default_models_dir() if models_dir is None else Path(models_dir)
         suffix = f"_{variant}" if variant else ""
         classifier = root / f"slip_classifier{suffix}.onnx"
+        if "threshold" not in config and classifier.is_file():
+            calibrated = slip_threshold(classifier)
+            if calibrated is not None:
+                config["threshold"] = calibrated
         core = ControllerCore(
             str(onnxruntime_library()),
             "reactive",
