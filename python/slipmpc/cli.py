@@ -148,9 +148,10 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     from slipmpc.eval.runner import TrialSpec
 
     obj = _resolve_object(args.object)
-    spec = TrialSpec(obj, "tm1", "trapezoid", seed=args.seed)  # type: ignore[arg-type]
+    spec = TrialSpec(obj, args.motion, args.profile, seed=args.seed)  # type: ignore[arg-type]
     logs, wall = run_demo(_settings(args), spec)  # type: ignore[arg-type]
-    print(f"{spec.object_name} carried on TM-1 trapezoid by each controller ({wall:.1f} s):\n")
+    what = f"{spec.motion.upper().replace('TM', 'TM-')} {spec.profile}"
+    print(f"{spec.object_name} carried on {what} by each controller ({wall:.1f} s):\n")
     print(metrics_table(logs))
     path = save_demo_plot(logs, args.plot)
     print(f"\nfigure: {path}")
@@ -272,6 +273,8 @@ def build_parser() -> argparse.ArgumentParser:
         f"the four controllers ({', '.join(CONTROLLERS)}), print the metrics and save a figure.",
     )
     p.add_argument("--object", default="Domino", help="object name or .toml (default Domino)")
+    p.add_argument("--motion", default="TM-1", help="TM-1 | TM-2 | TM-3 (default TM-1)")
+    p.add_argument("--profile", default="trapezoid", help="velocity profile (default trapezoid)")
     p.add_argument("--seed", type=_nonneg_int, default=0, help="sensor-noise seed (default 0)")
     p.add_argument("--plot", type=Path, default=Path("slipmpc_demo.png"), help="figure path")
     p.add_argument("--json", type=Path, default=None, help="also write all logs as JSON here")
