@@ -31,13 +31,14 @@ LABELS: dict[str, str] = {
 #: Optimiser settings of the trajectory controllers chosen on training objects: per-step twist
 #: change bounds that keep every reference motion feasible (its largest change per 50 ms is
 #: 0.112 m/s and 0.32 rad/s) and leave room to bend it.
+#: Without a ``threshold`` key the models' calibrated threshold (metadata) is used.
 TRAJECTORY_CONFIG: dict[str, Any] = {
     "lower": [-0.15, -0.15, -0.15, -0.4, -0.4, -0.4],
     "upper": [0.15, 0.15, 0.15, 0.4, 0.4, 0.4],
-    "threshold": 0.5,
 }
-#: Reactive grip-force settings chosen on training objects.
-GRIP_FORCE_CONFIG: dict[str, float] = {"force_step": 4.0, "threshold": 0.5}
+#: Reactive grip-force settings chosen on training objects (threshold None: the classifier's
+#: calibrated threshold from its metadata, else 0.5).
+GRIP_FORCE_CONFIG: dict[str, float | None] = {"force_step": 4.0, "threshold": None}
 
 
 @dataclass(frozen=True)
@@ -56,7 +57,7 @@ class ControllerSettings:
     threads: int = 1
     grip_force: float = DEFAULT_GRIP_FORCE
     trajectory: dict[str, Any] = field(default_factory=dict)
-    grip: dict[str, float] = field(default_factory=dict)
+    grip: dict[str, Any] = field(default_factory=dict)
 
 
 def check_controller(name: str) -> str:
@@ -80,8 +81,11 @@ def make_controller(name: str, settings: ControllerSettings | None = None) -> Co
     if key == "open-loop":
         return OpenLoopController(s.grip_force)
     if key == "grip-force":
-        cfg = GripForceConfig(**{**GRIP_FORCE_CONFIG, "initial_force": s.grip_force, **s.grip})
-        return GripForceController(SlipDetector(models, s.threads), cfg)
+        detector = SlipDetector(models, s.threads)
+        values: dict[str, Any] = {**GRIP_FORCE_CONFIG, "initial_force": s.grip_force, **s.grip}
+        if values.get("threshold") is None:
+            values["threshold"] = detector.calibrated_threshold or 0.5
+        return GripForceController(detector, GripForceConfig(**values))
     config = {**TRAJECTORY_CONFIG, **s.trajectory}
     if key == "proactive":
         core: ProactiveController = ProactiveController.from_pretrained(

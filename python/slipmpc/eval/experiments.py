@@ -490,30 +490,46 @@ def fig3(cfg: ExperimentConfig) -> dict[str, Any]:
 
 # --------------------------------------------------------------------- tuning
 GRIP_GRID: dict[str, tuple[float, ...]] = {
-    "force_step": (2.0, 4.0, 8.0, 16.0),
-    "threshold": (0.3, 0.5, 0.7),
+    "force_step": (2.0, 5.0, 10.0, 20.0),
+    "threshold": (None, 0.3, 0.5),
 }
+"""Force step (N) × detection threshold (None: the classifier's calibrated threshold)."""
 TRAJ_GRID: dict[str, tuple[Any, ...]] = {
     "bound": (0.15, 0.25, 0.4),
-    "threshold": (0.3, 0.5),
+    "threshold": (None, 0.3, 0.5),
 }
+"""Linear per-step bound (m/s; angular 8/3 of it, rad/s) × threshold (None: calibrated)."""
 
 
-def _traj_override(bound: float, threshold: float) -> dict[str, Any]:
+TUNE_OBJECTS: tuple[str, ...] = ("Cheezeit", "PuffPastry", "BreadSticks", "BatterMix", "Rice")
+"""Training objects that slip most in open loop (docs/figures/slip_calibration.json)."""
+
+
+def _traj_override(bound: float, threshold: float | None) -> dict[str, Any]:
     lin, ang = bound, bound * 8.0 / 3.0
-    return {
-        "trajectory": {
-            "lower": [-lin] * 3 + [-ang] * 3,
-            "upper": [lin] * 3 + [ang] * 3,
-            "threshold": threshold,
-        }
-    }
+    cfg: dict[str, Any] = {"lower": [-lin] * 3 + [-ang] * 3, "upper": [lin] * 3 + [ang] * 3}
+    if threshold is not None:
+        cfg["threshold"] = threshold
+    return {"trajectory": cfg}
+
+
+def _label(ov: dict[str, Any]) -> str:
+    """Short text of a grid point."""
+    if "grip" in ov:
+        g = ov["grip"]
+        th = "calibrated" if g.get("threshold") is None else f"{g['threshold']:g}"
+        return f"force step {g['force_step']:g} N, threshold {th}"
+    if "trajectory" in ov:
+        t = ov["trajectory"]
+        th = f"{t['threshold']:g}" if "threshold" in t else "calibrated"
+        return f"bound ±{t['upper'][0]:g} m/s, ±{t['upper'][3]:.2f} rad/s per step, threshold {th}"
+    return "reference as is"
 
 
 def tune(cfg: ExperimentConfig) -> dict[str, Any]:
     """Grids on *training* objects: grip-force (force step × threshold) and trajectory
     controllers (per-step bound × threshold); ranks by mean RTS, then MOR, then DRT."""
-    objects = cfg.objects or tuple(TRAIN_OBJECTS)
+    objects = cfg.objects or TUNE_OBJECTS
     motions = cfg.motions or MOTIONS
     profiles = cfg.profiles or ("trapezoid", "quintic")
     repeats = cfg.repeats or 1
@@ -565,7 +581,7 @@ def tune(cfg: ExperimentConfig) -> dict[str, Any]:
         md.append("| settings | RTS | MOR (°) | DRT | ET (ms) |\n|---|---|---|---|---|")
         for e in entries:
             md.append(
-                f"| `{json.dumps(e['overrides'])}` | {e['rts']:.2f} | {e['mor_deg']:.2f} | "
+                f"| {_label(e['overrides'])} | {e['rts']:.2f} | {e['mor_deg']:.2f} | "
                 f"{e['drt']:.2f} | {e['et_ms']:.2f} |"
             )
     payload = {
