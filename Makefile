@@ -10,7 +10,7 @@ EXTRAS ?= train,test,dev
 SOURCES := $(shell find rust python -type f -not -path '*/__pycache__/*') Cargo.toml Cargo.lock pyproject.toml README.md
 STAMP := $(VENV)/.installed
 
-.PHONY: help venv wheel install test test-rust test-python lint bench clean
+.PHONY: help venv wheel install test test-rust test-python lint bench bench-python demo wheel-check clean
 
 help: ## List the targets
 	@grep -hE '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "} {printf "  make %-12s %s\n", $$1, $$2}'
@@ -60,6 +60,24 @@ bench: $(STAMP) $(BENCH_MODELS)/actp_encode.onnx ## Criterion latency benches (c
 
 bench-python: $(STAMP) ## Python benchmark: Rust step vs trust-constr and numpy CEM peers (JSON in target/)
 	$(BIN)/python benches/bench_controller.py --json target/bench_controller.json
+
+demo: $(STAMP) ## Set up everything and run the main job: `slipmpc demo` with the shipped models
+	mkdir -p runs
+	$(BIN)/slipmpc demo --plot runs/demo.png --json runs/demo.json
+
+WHEEL_VENV ?= /tmp/slipmpc-wheel-check
+wheel-check: $(STAMP) ## Install the built wheel alone into a fresh venv outside the checkout and use it
+	rm -rf $(WHEEL_VENV)
+	$(PYTHON) -m venv $(WHEEL_VENV)
+	$(WHEEL_VENV)/bin/pip install --quiet dist/slipmpc-*.whl
+	cd $(WHEEL_VENV) && bin/python -c "import numpy as np, slipmpc; \
+	  b = slipmpc.GaussianBasis(); r = np.tile([0.2, 0.1, 0, 0, 0, 0.3], (10, 1)); \
+	  assert slipmpc.modulate(r, np.zeros((3, 6)), b).shape == (10, 6); \
+	  assert slipmpc.modulate(r, np.zeros((64, 3, 6)), b).shape == (64, 10, 6); \
+	  c = slipmpc.ProactiveController.from_pretrained(); print('wheel ok:', c, slipmpc.__file__)"
+	cd $(WHEEL_VENV) && bin/slipmpc run --controller proactive --object Domino --motion TM-1 \
+	  --profile trapezoid --json $(WHEEL_VENV)/run.json && bin/python -c \
+	  "import json; d = json.load(open('$(WHEEL_VENV)/run.json')); print({k: d[k] for k in ('rts', 'mor_deg', 'drt', 'rov', 'et_ms')})"
 
 clean: ## Remove build outputs and the venv
 	rm -rf target dist $(VENV)

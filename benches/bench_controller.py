@@ -244,8 +244,11 @@ def main() -> int:
             e.append(n)
         rows[name] = (t, o, s, e)
 
+    outside: list[float] = []
+
     def rust(tactile, robot, reference, observed):
         r = ctl.step(tactile, robot, reference, observed)
+        outside.append((r.elapsed_ms - r.inference_ms) / r.elapsed_ms)
         return r.plan, r.evaluations, r.rov
 
     def with_fast_path(optimiser):
@@ -268,6 +271,7 @@ def main() -> int:
     record("trust_constr", with_fast_path(peers.trust_constr), data[: args.peer_steps])
     for name, (t, o, s, e) in rows.items():
         results[name] = summary(t, o, s, e)
+    results["rust_share_outside_inference_median"] = float(np.median(outside))
     results["optimised_share"] = float(np.mean([n > 1 for n in rows["rust_step"][3]]))
     r, c, tc = results["rust_step"], results["numpy_cem"], results["trust_constr"]
     results["speedup_p50_vs_numpy_cem"] = c["p50_ms"] / r["p50_ms"]

@@ -5,13 +5,13 @@
 //! it unmodified (the fast path, as in the paper); otherwise optimise the basis weights
 //! ([`crate::optimiser`]) and execute the first twist of the best plan.
 
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use crate::TWIST_DIM;
 use crate::basis::GaussianBasis;
 use crate::error::{Result, SlipMpcError, ensure_finite, format_shape};
 use crate::inference::ContextualSlipModel;
-use crate::optimiser::{Optimiser, OptimiserConfig};
+use crate::optimiser::{Optimiser, OptimiserConfig, SlipEvaluator};
 
 /// What one control step decided.
 #[derive(Debug, Clone, PartialEq)]
@@ -34,6 +34,23 @@ pub struct StepResult {
     pub optimised: bool,
     /// Wall time of the step, ms.
     pub elapsed_ms: f64,
+    /// Of which spent inside the forward model (ONNX Runtime), ms.
+    pub inference_ms: f64,
+}
+
+/// Times the calls into a slip evaluator.
+struct Timed<'a, E> {
+    inner: &'a mut E,
+    spent: Duration,
+}
+
+impl<E: SlipEvaluator> SlipEvaluator for Timed<'_, E> {
+    fn evaluate(&mut self, plans: &[f32], count: usize, slip_prob: &mut [f32]) -> Result<()> {
+        let start = Instant::now();
+        let r = self.inner.evaluate(plans, count, slip_prob);
+        self.spent += start.elapsed();
+        r
+    }
 }
 
 /// Proactive trajectory modulation around a forward model `M`.
@@ -114,9 +131,11 @@ impl<M: ContextualSlipModel> ProactiveController<M> {
             )
         })?;
         ensure_finite("observed", &observed)?;
+        let inference = Instant::now();
         self.model.set_context(tactile_context, robot_context)?;
         let plan = self.optimiser.projected_reference(reference, &observed)?;
         self.model.evaluate_one(&plan, &mut self.slip)?;
+        let fast_inference = inference.elapsed();
         let threshold = self.optimiser.config().threshold;
         if self.slip.iter().all(|&p| f64::from(p) < threshold) {
             // The next optimisation, if any, starts from the reference again.
@@ -131,11 +150,15 @@ impl<M: ContextualSlipModel> ProactiveController<M> {
                 feasible: true,
                 optimised: false,
                 elapsed_ms: elapsed_ms(start),
+                inference_ms: fast_inference.as_secs_f64() * 1e3,
             });
         }
-        let solution = self
-            .optimiser
-            .optimise(&mut self.model, reference, &observed)?;
+        let mut timed = Timed {
+            inner: &mut self.model,
+            spent: fast_inference,
+        };
+        let solution = self.optimiser.optimise(&mut timed, reference, &observed)?;
+        let inference_ms = timed.spent.as_secs_f64() * 1e3;
         Ok(StepResult {
             command: first_twist(&solution.plan),
             plan: solution.plan,
@@ -146,6 +169,7 @@ impl<M: ContextualSlipModel> ProactiveController<M> {
             feasible: solution.feasible,
             optimised: true,
             elapsed_ms: elapsed_ms(start),
+            inference_ms,
         })
     }
 }
@@ -164,7 +188,6 @@ fn elapsed_ms(start: Instant) -> f64 {
 mod tests {
     use super::*;
     use crate::inference::check_context;
-    use crate::optimiser::SlipEvaluator;
 
     /// Slip when the plan's speed exceeds a limit that the context sets (its first value),
     /// so that the controller's use of the context is visible.

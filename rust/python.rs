@@ -827,12 +827,24 @@ impl PyStepResult {
     fn elapsed_ms(&self) -> f64 {
         self.inner.elapsed_ms
     }
+    /// Of which spent in ONNX Runtime (context, forward model, classifier), ms.
+    #[getter]
+    fn inference_ms(&self) -> f64 {
+        self.inner.inference_ms
+    }
     fn __repr__(&self) -> String {
         let r = &self.inner;
         format!(
             "StepResult(command={:?}, feasible={}, optimised={}, rov={:.4}, iterations={}, \
-             evaluations={}, elapsed_ms={:.3})",
-            r.command, r.feasible, r.optimised, r.rov, r.iterations, r.evaluations, r.elapsed_ms
+             evaluations={}, elapsed_ms={:.3}, inference_ms={:.3})",
+            r.command,
+            r.feasible,
+            r.optimised,
+            r.rov,
+            r.iterations,
+            r.evaluations,
+            r.elapsed_ms,
+            r.inference_ms
         )
     }
 }

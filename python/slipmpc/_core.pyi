@@ -129,6 +129,9 @@ class StepResult:
     def optimised(self) -> bool: ...
     @property
     def elapsed_ms(self) -> float: ...
+    @property
+    def inference_ms(self) -> float:
+        """Of ``elapsed_ms``, the time spent in ONNX Runtime."""
 
 @final
 class ControllerCore:
