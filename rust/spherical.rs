@@ -23,13 +23,23 @@ use crate::{Real, TWIST_DIM};
 /// `(x, y, z)` → `(ρ, θ, φ)` with the crate's convention at ρ = 0.
 #[inline(always)]
 pub fn vector_to_spherical<T: Real>(x: T, y: T, z: T) -> (T, T, T) {
-    let rho_xy_sq = x * x + y * y;
-    let rho = (rho_xy_sq + z * z).sqrt();
-    if rho == T::ZERO {
+    // Scale by the largest component so that squares neither underflow (|v| < 1e-154 in
+    // f64) nor overflow.
+    let abs = |v: T| if v < T::ZERO { -v } else { v };
+    let mut scale = abs(x);
+    for v in [abs(y), abs(z)] {
+        if v > scale {
+            scale = v;
+        }
+    }
+    if scale == T::ZERO {
         return (T::ZERO, T::ZERO, T::ZERO);
     }
+    let (xs, ys, zs) = (x / scale, y / scale, z / scale);
+    let rho_xy_sq = xs * xs + ys * ys;
+    let rho = scale * (rho_xy_sq + zs * zs).sqrt();
     let theta = y.atan2(x);
-    let phi = rho_xy_sq.sqrt().atan2(z);
+    let phi = rho_xy_sq.sqrt().atan2(zs);
     (rho, theta, phi)
 }
 
@@ -174,6 +184,17 @@ mod tests {
             let back = spherical_to_twist(&twist_to_spherical(&x));
             for (a, b) in x.iter().zip(back.iter()) {
                 prop_assert!((a - b).abs() <= 1e-12);
+            }
+        }
+
+        #[test]
+        fn tiny_and_huge_vectors_round_trip(x in prop::array::uniform6(-1.0_f64..1.0), exp in prop::sample::select(vec![-300_i32, -160, -100, 100, 150, 300])) {
+            let scale = 10f64.powi(exp);
+            let v = x.map(|c| c * scale);
+            prop_assume!(norm3(&x[..3]) > 1e-3 && norm3(&x[3..]) > 1e-3);
+            let back = spherical_to_twist(&twist_to_spherical(&v));
+            for (a, b) in v.iter().zip(back.iter()) {
+                prop_assert!((a - b).abs() <= 1e-12 * scale, "{v:?} -> {back:?}");
             }
         }
 
