@@ -29,7 +29,8 @@ def np_to_spherical(x: np.ndarray) -> np.ndarray:
     out = np.zeros_like(x, dtype=np.float64)
     for base in (0, 3):
         v = x[..., base : base + 3].astype(np.float64)
-        rho = np.linalg.norm(v, axis=-1)
+        # hypot, not norm: squares of tiny components underflow.
+        rho = np.hypot(np.hypot(v[..., 0], v[..., 1]), v[..., 2])
         safe = np.where(rho > 0, rho, 1.0)
         out[..., base] = rho
         out[..., base + 1] = np.where(rho > 0, np.arctan2(v[..., 1], v[..., 0]), 0.0)
