@@ -360,11 +360,7 @@ impl SplitSlipModel {
 
     fn ensure_encoded(&mut self) -> Result<()> {
         if !self.has_context {
-            return Err(SlipMpcError::parameter(
-                "context",
-                "must be set (set_context) before evaluating plans",
-                "none",
-            ));
+            return Err(no_context());
         }
         if self.encoded {
             return Ok(());
@@ -414,11 +410,7 @@ impl ContextualSlipModel for SplitSlipModel {
             return self.evaluate(plan, 1, slip_prob);
         };
         if !self.has_context {
-            return Err(SlipMpcError::parameter(
-                "context",
-                "must be set (set_context) before evaluating plans",
-                "none",
-            ));
+            return Err(no_context());
         }
         self.scratch_pred.resize(c * TACTILE_DIM, 0.0);
         fused.run(
@@ -530,11 +522,7 @@ impl ContextualSlipModel for ContractSlipModel {
 impl SlipEvaluator for ContractSlipModel {
     fn evaluate(&mut self, plans: &[f32], count: usize, slip_prob: &mut [f32]) -> Result<()> {
         if !self.has_context {
-            return Err(SlipMpcError::parameter(
-                "context",
-                "must be set (set_context) before evaluating plans",
-                "none",
-            ));
+            return Err(no_context());
         }
         let c = self.horizon;
         check_batch(plans, count, c, slip_prob)?;
@@ -663,6 +651,14 @@ impl SlipEvaluator for ReactiveSlipModel {
         }
         Ok(())
     }
+}
+
+fn no_context() -> SlipMpcError {
+    SlipMpcError::parameter(
+        "context",
+        "must be set (set_context) before evaluating plans",
+        "none",
+    )
 }
 
 fn tile(src: &[f32], count: usize, dst: &mut Vec<f32>) {

@@ -86,6 +86,14 @@ def slip_threshold(model: Path) -> float | None:
     return threshold
 
 
+def with_calibrated_threshold(config: dict[str, Any], model: Path) -> dict[str, Any]:
+    """``config`` with ``threshold`` from ``model``'s metadata unless it is already set."""
+    if "threshold" in config:
+        return config
+    calibrated = slip_threshold(model)
+    return config if calibrated is None else {**config, "threshold": calibrated}
+
+
 class ProactiveController:
     """Receding-horizon proactive slip controller (Rust core, ONNX Runtime inference).
 
@@ -131,10 +139,7 @@ class ProactiveController:
         mode, first, second = model_files(root, variant)
         suffix = f"_{variant}" if variant else ""
         fused = root / f"actp_slip{suffix}.onnx"
-        if "threshold" not in config:
-            calibrated = slip_threshold(second)
-            if calibrated is not None:
-                config["threshold"] = calibrated
+        config = with_calibrated_threshold(config, second)
         core = ControllerCore(
             str(onnxruntime_library()),
             mode,
@@ -213,10 +218,8 @@ class ReactiveTrajectoryController(ProactiveController):
         root = default_models_dir() if models_dir is None else Path(models_dir)
         suffix = f"_{variant}" if variant else ""
         classifier = root / f"slip_classifier{suffix}.onnx"
-        if "threshold" not in config and classifier.is_file():
-            calibrated = slip_threshold(classifier)
-            if calibrated is not None:
-                config["threshold"] = calibrated
+        if classifier.is_file():
+            config = with_calibrated_threshold(config, classifier)
         core = ControllerCore(
             str(onnxruntime_library()),
             "reactive",
