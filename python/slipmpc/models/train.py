@@ -456,7 +456,9 @@ def train_models(
         "normalisation": norm.to_dict(),
         "actp": {**actp_res, "final_val": actp_extra(actp)},
         "classifier": {**clf_res, "final_val": final},
-        "wall_time_s": time.perf_counter() - t_start,
+        # Training time summed over all (possibly resumed) invocations; this call's own time.
+        "train_wall_time_s": actp_res["wall_time_s"] + clf_res["wall_time_s"],
+        "wall_time_s_this_call": time.perf_counter() - t_start,
         "torch_threads": cfg.threads,
         "torch_version": torch.__version__,
     }
@@ -550,7 +552,7 @@ def train_main(argv: Sequence[str] | None = None) -> int:
             {
                 "actp_best_val_loss": metrics["actp"]["best_val_loss"],
                 "classifier_best_val_loss": metrics["classifier"]["best_val_loss"],
-                "wall_time_s": metrics["wall_time_s"],
+                "train_wall_time_s": metrics["train_wall_time_s"],
                 "metrics": str(Path(a.out) / "metrics.json"),
             },
             indent=1,
