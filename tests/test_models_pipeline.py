@@ -49,7 +49,7 @@ def run_dir(dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("run")
     argv = ["--data", str(dataset), "--out", str(out), "--hidden", "24", "--seed", "0"]
     argv += ["--epochs", "4", "--classifier-epochs", "4", "--patience", "10"]
-    argv += ["--batch-size", "32", "--val-fraction", "0.4"]
+    argv += ["--batch-size", "32", "--val-fraction", "0.4", "--export", str(out / "onnx")]
     assert train_main(argv) == 0
     return out
 
@@ -139,6 +139,23 @@ def test_export_and_evaluate_trained_models(run_dir: Path, dataset: Path, tmp_pa
         split["test"]
     )
     assert "| object |" in md.read_text()
+
+
+def test_exported_classifier_carries_the_calibrated_threshold(
+    run_dir: Path, tmp_path: Path
+) -> None:
+    # The controller's default slip threshold comes from this metadata key, so both export
+    # paths (`train --export` and `export --run`) must write it.
+    from slipmpc.models.checkpoint import load_model
+    from slipmpc.models.runtime import load_session, metadata
+
+    _, meta = load_model(run_dir / "classifier.pt", "slip_classifier")
+    expected = str(meta["slip_threshold_recall90"])
+    assert export_main(["--run", str(run_dir), "--out", str(tmp_path), "--no-extras"]) == 0
+    for path in (run_dir / "onnx" / "slip_classifier.onnx", tmp_path / "slip_classifier.onnx"):
+        md = metadata(load_session(path, "slip_classifier"))
+        assert md["slip_threshold_recall90"] == expected, path
+        assert md["trained"] == "true"
 
 
 def test_export_parity_on_real_windows(run_dir: Path, trials: list[Trial], tmp_path: Path) -> None:

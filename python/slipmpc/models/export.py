@@ -302,6 +302,23 @@ def export_random(
     )
 
 
+def load_trained(
+    actp_path: str | Path, classifier_path: str | Path
+) -> tuple[ACTP, SlipClassifier, dict[str, str]]:
+    """Trained checkpoints and the metadata to export with them.
+
+    The metadata merges both checkpoints' meta (seed, data hash, the classifier's calibrated
+    ``slip_threshold_recall90``, which the controller reads as its default threshold).
+    """
+    actp, meta = load_model(actp_path, "actp")
+    clf, clf_meta = load_model(classifier_path, "slip_classifier")
+    if not isinstance(actp, ACTP) or not isinstance(clf, SlipClassifier):
+        raise InputError(f"{actp_path} / {classifier_path} are not an ACTP and a classifier")
+    both = {**meta, **clf_meta}
+    merged = {k: str(v) for k, v in both.items() if isinstance(v, str | int | float)}
+    return actp, clf, {"trained": "true", **merged}
+
+
 def export_main(argv: Sequence[str] | None = None) -> int:
     """``slipmpc export``: checkpoints of a training run → ONNX graphs (+ parity report)."""
     p = argparse.ArgumentParser(
@@ -326,26 +343,21 @@ def export_main(argv: Sequence[str] | None = None) -> int:
     else:
         if a.run is None and (a.actp is None or a.classifier is None):
             p.error("give --run or both --actp and --classifier")
-        actp_path = a.actp or a.run / "actp.pt"
-        clf_path = a.classifier or a.run / "classifier.pt"
-        actp, meta = load_model(actp_path, "actp")
-        clf, clf_meta = load_model(clf_path, "slip_classifier")
-        meta = {**meta, **clf_meta}
+        actp, clf, meta = load_trained(
+            a.actp or a.run / "actp.pt", a.classifier or a.run / "classifier.pt"
+        )
         windows = None
         if a.data is not None:
             from .data import load_trials
             from .windows import make_windows
 
             windows = make_windows(load_trials(a.data)[:8])
-        meta = {k: v for k, v in meta.items() if isinstance(v, str | int | float)}
-        assert isinstance(actp, ACTP)
-        assert isinstance(clf, SlipClassifier)
         report = export_models(
             actp,
             clf,
             a.out,
             suffix=a.suffix,
-            meta={"trained": "true", **meta},
+            meta=meta,
             windows=windows,
             extras=not a.no_extras,
         )

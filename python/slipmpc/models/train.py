@@ -534,15 +534,15 @@ def train_main(argv: Sequence[str] | None = None) -> int:
     }
     metrics = train_models(trials, a.out, cfg, resume=a.resume, data_info=info)
     if a.export is not None:
-        from .export import export_models
+        from .export import export_models, load_trained
 
-        actp, clf = _load_run(a.out)
+        actp, clf, meta = load_trained(Path(a.out) / "actp.pt", Path(a.out) / "classifier.pt")
         report = export_models(
             actp,
             clf,
             a.export,
             suffix=a.suffix,
-            meta={"trained": "true", "seed": str(cfg.seed), "data_sha256": info["sha256"]},
+            meta={**meta, "data_sha256": info["sha256"]},
             windows=make_windows(trials[:4]),
         )
         metrics["export"] = report
@@ -559,13 +559,3 @@ def train_main(argv: Sequence[str] | None = None) -> int:
         )
     )
     return 0
-
-
-def _load_run(run: Path) -> tuple[ACTP, SlipClassifier]:
-    from .checkpoint import load_model
-
-    actp, _ = load_model(run / "actp.pt", "actp")
-    clf, _ = load_model(run / "classifier.pt", "slip_classifier")
-    assert isinstance(actp, ACTP)
-    assert isinstance(clf, SlipClassifier)
-    return actp, clf
