@@ -134,6 +134,11 @@ def test_export_and_evaluate_trained_models(run_dir: Path, dataset: Path, tmp_pa
         assert len(r["classifier_pred"]["per_step"]) == 10
         assert r["actp_mae"] >= 0
         assert r["set"] in ("test", "train-val")
+        fa = r["false_alarms_pred"]
+        assert (
+            sum(b["false_alarms"] for b in fa["by_max_rotation_deg"].values()) == fa["false_alarms"]
+        )
+        assert fa["by_max_rotation_deg"][">=6"]["negatives"] == 0  # 6° is the slip label
     assert "test" in res["pooled"]
     assert sum(r["trials"] for r in res["objects"].values()) == len(split["val"]) + len(
         split["test"]

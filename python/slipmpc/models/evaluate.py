@@ -16,6 +16,7 @@ trials of the run's ``split.json`` when given, else all their trials) over slidi
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 from collections.abc import Sequence
 from pathlib import Path
@@ -93,6 +94,39 @@ def _summarise_leads(events: list[dict[str, int | None]]) -> dict[str, Any]:
     }
 
 
+ROTATION_BINS_DEG: tuple[float, ...] = (0.0, 2.0, 4.0, 6.0)
+"""Bins of the largest |in-hand rotation| in a horizon for the false-alarm breakdown."""
+
+
+def false_alarm_rotation(
+    alarm: np.ndarray, w: Windows, trials: Sequence[Trial]
+) -> dict[str, Any] | None:
+    """Where the "slip anywhere in the horizon" false alarms fall, by the largest |rotation|
+    the object actually reached in that horizon (all below the 6° label by definition).
+
+    Many false alarms at 4–6° mean the classifier sees real rotation and the label's hard 6°
+    cut, not the tactile signal, limits precision. None when trials carry no rotation.
+
+    Args:
+        alarm: [N] bool, slip predicted anywhere in window i's horizon.
+        w: the windows the alarms belong to.
+        trials: the trials ``w`` was cut from.
+    """
+    if any(t.rotation_deg is None for t in trials):
+        return None
+    steps = w.start[:, None] + CONTEXT + np.arange(w.slip_target.shape[1])[None, :]
+    rot = [np.abs(np.asarray(t.rotation_deg)) for t in trials]
+    max_rot = np.array([rot[i][s].max() for i, s in zip(w.trial_index, steps, strict=True)])
+    negatives = ~w.slip_target.any(axis=1)
+    edges = (*ROTATION_BINS_DEG, np.inf)
+    bins = {}
+    for lo, hi in itertools.pairwise(edges):
+        sel = (max_rot >= lo) & (max_rot < hi) & negatives
+        label = f"{lo:g}-{hi:g}" if np.isfinite(hi) else f">={lo:g}"
+        bins[label] = {"negatives": int(sel.sum()), "false_alarms": int((alarm & sel).sum())}
+    return {"false_alarms": int((alarm & negatives).sum()), "by_max_rotation_deg": bins}
+
+
 def evaluate_group(
     actp: Any, clf: Any, trials: Sequence[Trial], threshold: float = 0.5
 ) -> dict[str, Any]:
@@ -132,6 +166,7 @@ def evaluate_group(
         "classifier_pred": horizon_metrics(p_pred, w.slip_target, threshold),
         "classifier_current": prf(p_cur >= threshold, w.slip_context[:, -1]),
         "lead_time": _summarise_leads(events),
+        "false_alarms_pred": false_alarm_rotation((p_pred >= threshold).any(axis=1), w, trials),
     }
 
 
@@ -245,6 +280,19 @@ def markdown_table(res: dict[str, Any]) -> str:
         for src in ("gt", "pred"):
             f1 = [m["f1"] for m in r[f"classifier_{src}"]["per_step"]]
             lines.append(f"| {src} | " + " | ".join(_num(v) for v in f1) + " |")
+        fa = r.get("false_alarms_pred")
+        if fa:
+            lines.append("")
+            lines.append(
+                f"False alarms ({k}, ACTP frames, anywhere) by the largest |rotation| the "
+                "object reached in that horizon:"
+            )
+            lines.append("")
+            lines.append("| max rotation (°) | windows without slip | false alarms | rate |")
+            lines.append("|---|---|---|---|")
+            for label, b in fa["by_max_rotation_deg"].items():
+                rate = b["false_alarms"] / b["negatives"] if b["negatives"] else None
+                lines.append(f"| {label} | {b['negatives']} | {b['false_alarms']} | {_num(rate)} |")
     return "\n".join(lines) + "\n"
 
 
