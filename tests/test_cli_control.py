@@ -114,6 +114,23 @@ def test_missing_models_directory_is_a_clear_error(
     assert "does not exist" in capsys.readouterr().err
 
 
+def test_small_variant_runs_and_its_absence_is_a_clear_error(
+    models: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from slipmpc.models import export_random
+
+    argv = ["run", "--controller", "proactive", "--object", "Domino", *SHORT]
+    assert main([*argv, "--models-dir", str(models), "--variant", "small"]) != 0
+    assert "actp_encode_small.onnx" in capsys.readouterr().err
+    both = tmp_path / "both"
+    export_random(both, hidden=16, seed=5)
+    export_random(both, hidden=8, seed=6, suffix="_small")
+    out = tmp_path / "small.json"
+    argv += ["--json", str(out), "--models-dir", str(both), "--variant", "small"]
+    assert main(argv) == 0
+    assert json.loads(out.read_text())["rts"] >= 0
+
+
 def test_console_help_and_delegated_help() -> None:
     for sub in ("demo", "run", "experiment", "train", "export", "evaluate-models"):
         r = subprocess.run(

@@ -18,6 +18,10 @@ from pathlib import Path
 Handler = Callable[[argparse.Namespace], int]
 
 
+VARIANT_CHOICES = ("paper", "small")
+"""``--variant`` values (``paper`` is the default variant ``""`` of the model files)."""
+
+
 def _cmd_collect(args: argparse.Namespace) -> int:
     """Run open-loop trials and write them to one HDF5 file."""
     from slipmpc.data.collect import collect
@@ -93,7 +97,8 @@ def _settings(args: argparse.Namespace) -> object:
     from slipmpc.control.factory import ControllerSettings
 
     models = None if args.models_dir is None else str(args.models_dir)
-    return ControllerSettings(models_dir=models, threads=1)
+    variant = "" if args.variant == "paper" else args.variant
+    return ControllerSettings(models_dir=models, variant=variant, threads=1)
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -117,7 +122,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     settings = _settings(args)
     controller = make_controller(name, settings)  # type: ignore[arg-type]
     try:  # the monitor logs slip on the current frames; open loop runs without models too
-        monitor: SlipDetector | None = SlipDetector(settings.models_dir)  # type: ignore[attr-defined]
+        monitor: SlipDetector | None = SlipDetector(settings.models_dir, 1, settings.variant)  # type: ignore[attr-defined]
     except (ValueError, FileNotFoundError):
         if name != "open-loop":
             raise
@@ -265,6 +270,7 @@ def build_parser() -> argparse.ArgumentParser:
     from slipmpc.eval.experiments import EXPERIMENTS
 
     models_help = "directory of the ONNX models (default: the shipped ones)"
+    variant_help = "model size: paper (hidden 200, default) or small (hidden 64, *_small.onnx)"
 
     p = sub.add_parser(
         "demo",
@@ -279,6 +285,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", type=Path, default=Path("slipmpc_demo.png"), help="figure path")
     p.add_argument("--json", type=Path, default=None, help="also write all logs as JSON here")
     p.add_argument("--models-dir", type=Path, default=None, help=models_help)
+    p.add_argument("--variant", choices=VARIANT_CHOICES, default="paper", help=variant_help)
     p.set_defaults(handler=_cmd_demo)
 
     p = sub.add_parser(
@@ -300,6 +307,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tactile", action="store_true", help="include the tactile frames in JSON")
     p.add_argument("--plot", type=Path, default=None, help="save a figure of the trial here")
     p.add_argument("--models-dir", type=Path, default=None, help=models_help)
+    p.add_argument("--variant", choices=VARIANT_CHOICES, default="paper", help=variant_help)
     p.set_defaults(handler=_cmd_run)
 
     p = sub.add_parser(
@@ -318,6 +326,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=_positive_int, default=os.cpu_count() or 1, help="processes")
     p.add_argument("--objects", default=None, help="override the objects (names, train, test)")
     p.add_argument("--models-dir", type=Path, default=None, help=models_help)
+    p.add_argument("--variant", choices=VARIANT_CHOICES, default="paper", help=variant_help)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(handler=_cmd_experiment)
 

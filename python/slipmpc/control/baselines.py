@@ -28,7 +28,7 @@ from slipmpc.sim.env import DEFAULT_GRIP_FORCE
 from slipmpc.sim.gripper import GripperParams
 
 from .interface import Action, History, StepInfo, TrialInfo
-from .proactive import default_models_dir
+from .proactive import default_models_dir, variant_suffix
 
 
 class SlipDetector:
@@ -37,11 +37,14 @@ class SlipDetector:
     Args:
         models_dir: directory holding ``slip_classifier.onnx`` (default: shipped models).
         threads: onnxruntime intra-op threads.
+        variant: ``""`` (paper-size) or ``"small"`` (``slip_classifier_small.onnx``).
     """
 
-    def __init__(self, models_dir: str | Path | None = None, threads: int = 1) -> None:
+    def __init__(
+        self, models_dir: str | Path | None = None, threads: int = 1, variant: str = ""
+    ) -> None:
         root = default_models_dir() if models_dir is None else Path(models_dir)
-        self.path = root / "slip_classifier.onnx"
+        self.path = root / f"slip_classifier{variant_suffix(variant)}.onnx"
         self._sess = load_session(self.path, "slip_classifier", threads)
         self.metadata: dict[str, str] = metadata(self._sess)
 

@@ -47,6 +47,7 @@ class ControllerSettings:
 
     Attributes:
         models_dir: directory of the ONNX models (None: the shipped ones).
+        variant: ``""`` (paper-size models) or ``"small"`` (the ``*_small.onnx`` ones).
         threads: onnxruntime intra-op threads.
         grip_force: constant (or initial) grip force per finger, N.
         trajectory: optimiser config overrides for ``proactive`` / ``reactive-traj``.
@@ -54,6 +55,7 @@ class ControllerSettings:
     """
 
     models_dir: str | None = None
+    variant: str = ""
     threads: int = 1
     grip_force: float = DEFAULT_GRIP_FORCE
     trajectory: dict[str, Any] = field(default_factory=dict)
@@ -81,7 +83,7 @@ def make_controller(name: str, settings: ControllerSettings | None = None) -> Co
     if key == "open-loop":
         return OpenLoopController(s.grip_force)
     if key == "grip-force":
-        detector = SlipDetector(models, s.threads)
+        detector = SlipDetector(models, s.threads, s.variant)
         values: dict[str, Any] = {**GRIP_FORCE_CONFIG, "initial_force": s.grip_force, **s.grip}
         if values.get("threshold") is None:
             values["threshold"] = detector.calibrated_threshold or 0.5
@@ -89,10 +91,12 @@ def make_controller(name: str, settings: ControllerSettings | None = None) -> Co
     config = {**TRAJECTORY_CONFIG, **s.trajectory}
     if key == "proactive":
         core: ProactiveController = ProactiveController.from_pretrained(
-            models, threads=s.threads, **config
+            models, threads=s.threads, variant=s.variant, **config
         )
     else:
-        core = ReactiveTrajectoryController.from_pretrained(models, threads=s.threads, **config)
+        core = ReactiveTrajectoryController.from_pretrained(
+            models, threads=s.threads, variant=s.variant, **config
+        )
     return TrajectoryModulationController(core, key, s.grip_force)
 
 

@@ -16,6 +16,14 @@ SPLIT_FILES = ("actp_encode{suffix}.onnx", "actp_rollout_slip{suffix}.onnx")
 CONTRACT_FILES = ("actp{suffix}.onnx", "slip_classifier{suffix}.onnx")
 """The DESIGN.md §4 contract graphs (used when the split graphs are absent)."""
 VARIANTS = ("", "small")
+"""Model variants: ``""`` the paper-size models, ``"small"`` the ``*_small.onnx`` ones."""
+
+
+def variant_suffix(variant: str) -> str:
+    """File-stem suffix of a model variant; ModelFileError lists the valid ones."""
+    if variant not in VARIANTS:
+        raise ModelFileError(f"unknown model variant {variant!r}; valid variants: {VARIANTS}")
+    return f"_{variant}" if variant else ""
 
 
 def default_models_dir() -> Path:
@@ -38,12 +46,10 @@ def model_files(models_dir: str | Path, variant: str = "") -> tuple[str, Path, P
     Raises:
         ModelFileError: neither set is complete; the message lists what is there.
     """
-    if variant not in VARIANTS:
-        raise ModelFileError(f"unknown model variant {variant!r}; valid variants: {VARIANTS}")
+    suffix = variant_suffix(variant)
     root = Path(models_dir)
     if not root.is_dir():
         raise ModelFileError(f"models directory {str(root)!r} does not exist")
-    suffix = f"_{variant}" if variant else ""
     for mode, names in (("split", SPLIT_FILES), ("contract", CONTRACT_FILES)):
         paths = [root / n.format(suffix=suffix) for n in names]
         if all(p.is_file() for p in paths):
@@ -137,8 +143,7 @@ class ProactiveController:
         """
         root = default_models_dir() if models_dir is None else Path(models_dir)
         mode, first, second = model_files(root, variant)
-        suffix = f"_{variant}" if variant else ""
-        fused = root / f"actp_slip{suffix}.onnx"
+        fused = root / f"actp_slip{variant_suffix(variant)}.onnx"
         config = with_calibrated_threshold(config, second)
         core = ControllerCore(
             str(onnxruntime_library()),
@@ -213,10 +218,8 @@ class ReactiveTrajectoryController(ProactiveController):
 
         Accepts the same ``config`` keys as :meth:`ProactiveController.from_pretrained`.
         """
-        if variant not in VARIANTS:
-            raise ModelFileError(f"unknown model variant {variant!r}; valid variants: {VARIANTS}")
+        suffix = variant_suffix(variant)
         root = default_models_dir() if models_dir is None else Path(models_dir)
-        suffix = f"_{variant}" if variant else ""
         classifier = root / f"slip_classifier{suffix}.onnx"
         if classifier.is_file():
             config = with_calibrated_threshold(config, classifier)
@@ -237,4 +240,5 @@ __all__ = [
     "StepResult",
     "default_models_dir",
     "model_files",
+    "variant_suffix",
 ]

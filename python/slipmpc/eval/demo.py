@@ -21,7 +21,7 @@ def run_demo(
     """Run ``spec`` with each controller in this process; returns the logs and wall time (s)."""
     t0 = time.perf_counter()
     env = SlipEnv()
-    monitor = SlipDetector(settings.models_dir, settings.threads)
+    monitor = SlipDetector(settings.models_dir, settings.threads, settings.variant)
     logs = [run_trial(env, make_controller(c, settings), spec, monitor) for c in controllers]
     return logs, time.perf_counter() - t0
 

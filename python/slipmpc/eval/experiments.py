@@ -86,6 +86,7 @@ def _header(cfg: ExperimentConfig, name: str, wall: float, repeats: int) -> dict
         "wall_time_s": round(wall, 1),
         "workers": cfg.workers,
         "models_dir": cfg.settings.models_dir or "shipped",
+        "model_variant": cfg.settings.variant or "paper",
         "trajectory_config": {**TRAJECTORY_CONFIG, **cfg.settings.trajectory},
         "grip_force_config": {**GRIP_FORCE_CONFIG, **cfg.settings.grip},
         "grip_force_n": cfg.settings.grip_force,

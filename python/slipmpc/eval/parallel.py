@@ -69,7 +69,7 @@ class _Worker:
     def __init__(self, base: ControllerSettings) -> None:
         self.base = base
         self.env = SlipEnv()
-        self.monitor = SlipDetector(base.models_dir, base.threads)
+        self.monitor = SlipDetector(base.models_dir, base.threads, base.variant)
         self.controllers: dict[tuple[str, str], Controller] = {}
 
     def controller(self, name: str, overrides: str) -> Controller:
@@ -78,6 +78,7 @@ class _Worker:
             extra = json.loads(overrides) if overrides else {}
             settings = ControllerSettings(
                 models_dir=self.base.models_dir,
+                variant=self.base.variant,
                 threads=self.base.threads,
                 grip_force=extra.get("grip_force", self.base.grip_force),
                 trajectory={**self.base.trajectory, **extra.get("trajectory", {})},
