@@ -45,8 +45,8 @@ lint: $(STAMP) ## cargo fmt/clippy, ruff, and the .pyi stub checked against the 
 	cargo fmt --check
 	cargo clippy --quiet --all-targets -- -D warnings
 	cargo clippy --quiet --all-targets --features python -- -D warnings
-	$(BIN)/ruff check python tests benches
-	$(BIN)/ruff format --check python tests benches
+	$(BIN)/ruff check python tests benches docs
+	$(BIN)/ruff format --check python tests benches docs
 	$(BIN)/python -m mypy.stubtest slipmpc._core
 
 BENCH_MODELS := target/bench-models
@@ -66,7 +66,7 @@ demo: $(STAMP) ## Set up everything and run the main job: `slipmpc demo` with th
 	$(BIN)/slipmpc demo --plot runs/demo.png --json runs/demo.json
 
 WHEEL_VENV ?= /tmp/slipmpc-wheel-check
-wheel-check: $(STAMP) ## Install the built wheel alone into a fresh venv outside the checkout and use it
+wheel-check: $(STAMP) ## Install the built wheel alone into a fresh venv outside the checkout and run `slipmpc demo`
 	rm -rf $(WHEEL_VENV)
 	$(PYTHON) -m venv $(WHEEL_VENV)
 	$(WHEEL_VENV)/bin/pip install --quiet dist/slipmpc-*.whl
@@ -75,9 +75,7 @@ wheel-check: $(STAMP) ## Install the built wheel alone into a fresh venv outside
 	  assert slipmpc.modulate(r, np.zeros((3, 6)), b).shape == (10, 6); \
 	  assert slipmpc.modulate(r, np.zeros((64, 3, 6)), b).shape == (64, 10, 6); \
 	  c = slipmpc.ProactiveController.from_pretrained(); print('wheel ok:', c, slipmpc.__file__)"
-	cd $(WHEEL_VENV) && bin/slipmpc run --controller proactive --object Domino --motion TM-1 \
-	  --profile trapezoid --json $(WHEEL_VENV)/run.json && bin/python -c \
-	  "import json; d = json.load(open('$(WHEEL_VENV)/run.json')); print({k: d[k] for k in ('rts', 'mor_deg', 'drt', 'rov', 'et_ms')})"
-
-clean: ## Remove build outputs and the venv
-	rm -rf target dist $(VENV)
+	cd $(WHEEL_VENV) && bin/slipmpc demo --plot $(WHEEL_VENV)/demo.png --json $(WHEEL_VENV)/demo.json && \
+	  bin/python -c "import json; d = json.load(open('$(WHEEL_VENV)/demo.json')); \
+	  assert set(d) == {'open-loop', 'grip-force', 'reactive-traj', 'proactive'}, set(d); \
+	  print({c: {k: d[c][k] for k in ('rts', 'mor_deg', 'drt', 'rov', 'et_ms')} for c in d})"

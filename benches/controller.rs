@@ -57,14 +57,15 @@ fn inputs() -> (Vec<f32>, Vec<f32>, Vec<f32>, [f32; 6]) {
 
 fn controller(
     dir: &Path,
+    suffix: &str,
     threads: usize,
     threshold: f64,
 ) -> Option<ProactiveController<SplitSlipModel>> {
     let env = load_runtime(&ort_library()?).ok()?;
     let model = SplitSlipModel::load(
         env,
-        &dir.join("actp_encode.onnx"),
-        &dir.join("actp_rollout_slip.onnx"),
+        &dir.join(format!("actp_encode{suffix}.onnx")),
+        &dir.join(format!("actp_rollout_slip{suffix}.onnx")),
         10,
         threads,
     )
@@ -88,23 +89,29 @@ fn step(c: &mut Criterion) {
     let (tactile, robot, reference, observed) = inputs();
     let mut group = c.benchmark_group("step");
     group.sample_size(30);
-    for threads in [1, 2] {
-        // Threshold 1.0: nothing is predicted to slip, the reference runs (fast path).
-        // Threshold 1e-6: every plan is predicted to slip, so every iteration runs.
-        for (label, threshold) in [("fast_path", 1.0), ("full", 1e-6)] {
-            let Some(mut ctl) = controller(&dir, threads, threshold) else {
-                eprintln!(
-                    "controller bench: could not load the models in {}",
-                    dir.display()
-                );
-                return;
-            };
-            group.bench_function(format!("{label}/{threads}_thread"), |b| {
-                b.iter(|| {
-                    let r = ctl.step(&tactile, &robot, &reference, &observed);
-                    black_box(r.map(|r| r.command).ok());
+    // Paper-size models (hidden 200), and the small variant (hidden 64) where it is shipped.
+    for (variant, suffix) in [("paper", ""), ("small", "_small")] {
+        if !dir.join(format!("actp_encode{suffix}.onnx")).is_file() {
+            continue;
+        }
+        for threads in [1, 2] {
+            // Threshold 1.0: nothing is predicted to slip, the reference runs (fast path).
+            // Threshold 1e-6: every plan is predicted to slip, so every iteration runs.
+            for (label, threshold) in [("fast_path", 1.0), ("full", 1e-6)] {
+                let Some(mut ctl) = controller(&dir, suffix, threads, threshold) else {
+                    eprintln!(
+                        "controller bench: could not load the {variant} models in {}",
+                        dir.display()
+                    );
+                    return;
+                };
+                group.bench_function(format!("{variant}/{label}/{threads}_thread"), |b| {
+                    b.iter(|| {
+                        let r = ctl.step(&tactile, &robot, &reference, &observed);
+                        black_box(r.map(|r| r.command).ok());
+                    });
                 });
-            });
+            }
         }
     }
     group.finish();
