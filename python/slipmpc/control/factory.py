@@ -28,17 +28,25 @@ LABELS: dict[str, str] = {
     "proactive": "Trajectory modulation slip control (proactive)",
 }
 
-#: Optimiser settings of the trajectory controllers chosen on training objects: per-step twist
-#: change bounds that keep every reference motion feasible (its largest change per 50 ms is
-#: 0.112 m/s and 0.32 rad/s) and leave room to bend it.
-#: Without a ``threshold`` key the models' calibrated threshold (metadata) is used.
-TRAJECTORY_CONFIG: dict[str, Any] = {
-    "lower": [-0.15, -0.15, -0.15, -0.4, -0.4, -0.4],
-    "upper": [0.15, 0.15, 0.15, 0.4, 0.4, 0.4],
+#: Optimiser settings of the two trajectory controllers, each chosen on training objects by
+#: ``slipmpc experiment tune`` (docs/results/tuning/tune.md): per-step twist change bounds,
+#: threshold and search width. Without a ``threshold`` key the models' calibrated threshold
+#: (metadata) is used.
+TRAJECTORY_CONFIG: dict[str, dict[str, Any]] = {
+    # Both: ±0.05 m/s and ±0.13 rad/s per 50 ms step (1 m/s², 2.7 rad/s²), the calibrated
+    # threshold, the narrow search (eval.experiments.NARROW_SEARCH). The bounds alone
+    # ("projection only") give RTS 6.0 on the tuning set; with prediction 2.2, reactive 4.4.
+    c: {
+        "lower": [-0.05, -0.05, -0.05, -0.4 / 3, -0.4 / 3, -0.4 / 3],
+        "upper": [0.05, 0.05, 0.05, 0.4 / 3, 0.4 / 3, 0.4 / 3],
+        "initial_std": [0.03, 0.05, 0.05, 0.03, 0.05, 0.05],
+        "warm_start": False,
+    }
+    for c in ("proactive", "reactive-traj")
 }
 #: Reactive grip-force settings chosen on training objects (threshold None: the classifier's
 #: calibrated threshold from its metadata, else 0.5).
-GRIP_FORCE_CONFIG: dict[str, float | None] = {"force_step": 4.0, "threshold": None}
+GRIP_FORCE_CONFIG: dict[str, float | None] = {"force_step": 10.0, "threshold": None}
 
 
 @dataclass(frozen=True)
@@ -88,7 +96,7 @@ def make_controller(name: str, settings: ControllerSettings | None = None) -> Co
         if values.get("threshold") is None:
             values["threshold"] = detector.calibrated_threshold or 0.5
         return GripForceController(detector, GripForceConfig(**values))
-    config = {**TRAJECTORY_CONFIG, **s.trajectory}
+    config = {**TRAJECTORY_CONFIG[key], **s.trajectory}
     if key == "proactive":
         core: ProactiveController = ProactiveController.from_pretrained(
             models, threads=s.threads, variant=s.variant, **config

@@ -87,7 +87,9 @@ def _header(cfg: ExperimentConfig, name: str, wall: float, repeats: int) -> dict
         "workers": cfg.workers,
         "models_dir": cfg.settings.models_dir or "shipped",
         "model_variant": cfg.settings.variant or "paper",
-        "trajectory_config": {**TRAJECTORY_CONFIG, **cfg.settings.trajectory},
+        "trajectory_config": {
+            c: {**TRAJECTORY_CONFIG[c], **cfg.settings.trajectory} for c in TRAJECTORY_CONFIG
+        },
         "grip_force_config": {**GRIP_FORCE_CONFIG, **cfg.settings.grip},
         "grip_force_n": cfg.settings.grip_force,
         "machine": platform.platform(),
@@ -124,7 +126,7 @@ def _fmt_row(cells: Sequence[str]) -> str:
 
 def _metric_cells(s: dict[str, Stat], controller: str) -> list[str]:
     cells = [s["rts"].fmt(1), s["mor_deg"].fmt(2)]
-    if controller in ("proactive", "reactive-traj"):
+    if controller in ("proactive", "reactive-traj", ABLATION):
         cells += [s["drt"].fmt(2), s["rov"].fmt(3), s["et_ms"].fmt(1)]
     elif controller == "grip-force":
         cells += ["-", "-", s["et_ms"].fmt(2)]
@@ -134,6 +136,19 @@ def _metric_cells(s: dict[str, Stat], controller: str) -> list[str]:
 
 
 HEAD = ["RTS↓", "MOR (°)↓", "DRT (m/s)", "ROV↓", "ET (ms)↓"]
+
+ABLATION = "projection-only"
+"""Table 1's ablation row: the reference projected onto the trajectory controllers' bounds and
+never optimised (the proactive controller at threshold 1), i.e. what the bounds do alone."""
+ROW_LABELS: dict[str, str] = {
+    **LABELS,
+    ABLATION: "Reference projected on the bounds (ablation, no prediction)",
+}
+
+
+def _ctl(r: TrialResult) -> str:
+    """Row key of a result: its controller, or the ablation."""
+    return ABLATION if r.job.tag == ABLATION else r.job.controller
 
 
 # --------------------------------------------------------------------- condition tables
@@ -158,24 +173,24 @@ def _condition_table(
                 rows = [
                     r.metrics
                     for r in results
-                    if r.job.controller == c and r.job.spec.motion == m and r.job.spec.profile == p
+                    if _ctl(r) == c and r.job.spec.motion == m and r.job.spec.profile == p
                 ]
                 s = aggregate(rows)
                 agg[c]["conditions"][f"{motion_label(m)}/{p}"] = _stats_json(s)
                 for k in METRIC_KEYS:
                     cond_means[k].append(s[k].mean)
                 lines.append(
-                    _fmt_row([LABELS[c], motion_label(m), p.capitalize(), *_metric_cells(s, c)])
+                    _fmt_row([ROW_LABELS[c], motion_label(m), p.capitalize(), *_metric_cells(s, c)])
                 )
         mean = {k: stat(v) for k, v in cond_means.items()}
-        all_rows = [r.metrics for r in results if r.job.controller == c]
+        all_rows = [r.metrics for r in results if _ctl(r) == c]
         agg[c]["mean_of_conditions"] = _stats_json(mean)
         agg[c]["all_trials"] = _stats_json(aggregate(all_rows))
         agg[c]["rts_zero_share"] = (
             float(np.mean([r["rts"] == 0 for r in all_rows])) if all_rows else float("nan")
         )
         agg[c]["dropped"] = int(sum(bool(r["dropped"]) for r in all_rows))
-        lines.append(_fmt_row([f"**{LABELS[c]}**", "-", "**Mean**", *_metric_cells(mean, c)]))
+        lines.append(_fmt_row([f"**{ROW_LABELS[c]}**", "-", "**Mean**", *_metric_cells(mean, c)]))
     return "\n".join(lines) + "\n", agg
 
 
@@ -231,7 +246,9 @@ def _targets(agg: dict[str, Any]) -> tuple[str, dict[str, Any]]:
     lines.append("Share of trials with RTS = 0 and drops per controller:")
     lines.append("")
     for c, a in agg.items():
-        lines.append(f"- {LABELS[c]}: RTS = 0 in {a['rts_zero_share']:.0%}, dropped {a['dropped']}")
+        lines.append(
+            f"- {ROW_LABELS[c]}: RTS = 0 in {a['rts_zero_share']:.0%}, dropped {a['dropped']}"
+        )
     return "\n".join(lines) + "\n", out
 
 
@@ -271,8 +288,14 @@ def table1(cfg: ExperimentConfig) -> dict[str, Any]:
     motions = cfg.motions or MOTIONS
     profiles = cfg.profiles or PROFILES
     jobs = _grid_jobs(CONTROLLERS, objects, motions, profiles, repeats)
+    ablation = json.dumps({"trajectory": {"threshold": PROJECTION_ONLY}})
+    jobs += [
+        Job("proactive", j.spec, ablation, tag=ABLATION)
+        for j in jobs
+        if j.controller == "proactive"
+    ]
     results, wall = _run(cfg, jobs, "table1")
-    md_table, agg = _condition_table(results, CONTROLLERS, motions, profiles)
+    md_table, agg = _condition_table(results, (*CONTROLLERS, ABLATION), motions, profiles)
     md_targets, targets = _targets(agg)
     md = (
         "# Table 1 (simulation): controllers × task motions × reference trajectories\n\n"
@@ -294,7 +317,8 @@ def table1(cfg: ExperimentConfig) -> dict[str, Any]:
     _write(cfg, "table1", payload, md)
     from .plots import plot_condition_bars
 
-    plot_condition_bars(results, CONTROLLERS, motions, profiles, cfg.out / "table1.png")
+    main_rows = [r for r in results if _ctl(r) != ABLATION]
+    plot_condition_bars(main_rows, CONTROLLERS, motions, profiles, cfg.out / "table1.png")
     return payload
 
 
@@ -496,21 +520,37 @@ GRIP_GRID: dict[str, tuple[float, ...]] = {
 }
 """Force step (N) × detection threshold (None: the classifier's calibrated threshold)."""
 TRAJ_GRID: dict[str, tuple[Any, ...]] = {
-    "bound": (0.15, 0.25, 0.4),
-    "threshold": (None, 0.3, 0.5),
+    "bound": (0.05, 0.07, 0.1, 0.15),
+    "threshold": (None, 0.5),
+    "search": ("default", "narrow"),
 }
-"""Linear per-step bound (m/s; angular 8/3 of it, rad/s) × threshold (None: calibrated)."""
+"""Linear per-step bound (m/s; angular 8/3 of it, rad/s) × threshold (None: calibrated) ×
+search (``default``: the Rust optimiser's spread with warm start; ``narrow``: see
+:data:`NARROW_SEARCH`)."""
+NARROW_SEARCH: dict[str, Any] = {
+    "initial_std": [0.03, 0.05, 0.05, 0.03, 0.05, 0.05],
+    "warm_start": False,
+}
+"""A narrower initial spread and no warm start: keeps the search near the reference, where
+the learned models were trained (wide searches find plans the models wrongly call safe)."""
+PROJECTION_ONLY = 1.0
+"""Threshold of the ablation "reference projected onto the bounds, never optimised" (no step
+is ever predicted to slip at threshold 1): what the acceleration bounds do on their own."""
 
 
 TUNE_OBJECTS: tuple[str, ...] = ("Cheezeit", "PuffPastry", "BreadSticks", "BatterMix", "Rice")
 """Training objects that slip most in open loop (docs/figures/slip_calibration.json)."""
 
 
-def _traj_override(bound: float, threshold: float | None) -> dict[str, Any]:
+def _traj_override(
+    bound: float, threshold: float | None, search: str = "default"
+) -> dict[str, Any]:
     lin, ang = bound, bound * 8.0 / 3.0
     cfg: dict[str, Any] = {"lower": [-lin] * 3 + [-ang] * 3, "upper": [lin] * 3 + [ang] * 3}
     if threshold is not None:
         cfg["threshold"] = threshold
+    if search == "narrow":
+        cfg.update(NARROW_SEARCH)
     return {"trajectory": cfg}
 
 
@@ -522,8 +562,12 @@ def _label(ov: dict[str, Any]) -> str:
         return f"force step {g['force_step']:g} N, threshold {th}"
     if "trajectory" in ov:
         t = ov["trajectory"]
+        bounds = f"bound ±{t['upper'][0]:g} m/s, ±{t['upper'][3]:.2f} rad/s per step"
+        if t.get("threshold") == PROJECTION_ONLY:
+            return f"{bounds}, projection only (never optimised)"
         th = f"{t['threshold']:g}" if "threshold" in t else "calibrated"
-        return f"bound ±{t['upper'][0]:g} m/s, ±{t['upper'][3]:.2f} rad/s per step, threshold {th}"
+        search = "narrow" if "initial_std" in t else "default"
+        return f"{bounds}, threshold {th}, {search} search"
     return "reference as is"
 
 
@@ -544,7 +588,11 @@ def tune(cfg: ExperimentConfig) -> dict[str, Any]:
     for c in ("reactive-traj", "proactive"):
         for b in TRAJ_GRID["bound"]:
             for th in TRAJ_GRID["threshold"]:
-                grid.append((c, _traj_override(b, th)))
+                for search in TRAJ_GRID["search"]:
+                    grid.append((c, _traj_override(b, th, search)))
+    # The ablation: the bounds alone. Listed with the proactive rows, never chosen as best.
+    ablation = [("proactive", _traj_override(b, PROJECTION_ONLY)) for b in TRAJ_GRID["bound"]]
+    grid += ablation
     jobs = []
     for c, ov in grid:
         text = json.dumps(ov, sort_keys=True)
@@ -573,11 +621,17 @@ def tune(cfg: ExperimentConfig) -> dict[str, Any]:
         "# Tuning on training objects\n",
         f"Objects {list(objects)}, motions {[motion_label(m) for m in motions]}, profiles "
         f"{list(profiles)}, {repeats} repeat(s), seeds from 100; {len(jobs)} trials, "
-        f"{wall / 60:.1f} min. Ranked by mean RTS, then MOR, then DRT.\n",
+        f"{wall / 60:.1f} min. Ranked by mean RTS, then MOR, then DRT; 'projection only' rows "
+        "are the ablation (the bounds without any prediction), never chosen.\n",
     ]
+    ablations = [json.dumps(ov, sort_keys=True) for _, ov in ablation]
     for c, entries in table.items():
         entries.sort(key=lambda e: (e["rts"], e["mor_deg"], e["drt"]))
-        best[c] = entries[0]["overrides"]
+        best[c] = next(
+            e["overrides"]
+            for e in entries
+            if json.dumps(e["overrides"], sort_keys=True) not in ablations
+        )
         md.append(f"\n## {LABELS[c]}\n")
         md.append("| settings | RTS | MOR (°) | DRT | ET (ms) |\n|---|---|---|---|---|")
         for e in entries:
