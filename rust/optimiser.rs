@@ -79,7 +79,9 @@ impl Default for OptimiserConfig {
             shrink: 1.5,
             keep_elites: 0.3,
             noise_colour: 2.0,
-            initial_std: [0.05, 0.2, 0.2, 0.1, 0.2, 0.2],
+            // Narrow: wide searches find plans the learned models wrongly call slip-free
+            // (closed-loop tuning on training objects, docs/results/tuning/tune.md).
+            initial_std: [0.03, 0.05, 0.05, 0.03, 0.05, 0.05],
             min_std_fraction: 0.05,
             momentum: 0.1,
             threshold: 0.5,
@@ -87,7 +89,9 @@ impl Default for OptimiserConfig {
             // step = 2 rad/s², well inside the Panda's Cartesian limits (13 m/s², 25 rad/s²).
             lower: [-0.05, -0.05, -0.05, -0.1, -0.1, -0.1],
             upper: [0.05, 0.05, 0.05, 0.1, 0.1, 0.1],
-            warm_start: true,
+            // Off: a warm start carries the last step's bend into steps that may not need it;
+            // the tuned closed-loop setting runs without (docs/results/tuning/tune.md).
+            warm_start: false,
             seed: 0,
         }
     }
@@ -644,6 +648,7 @@ mod tests {
             elites: 12,
             lower: [-1.0; 6],
             upper: [1.0; 6],
+            warm_start: true,
             ..OptimiserConfig::default()
         };
         let mut opt = Optimiser::new(&basis, config)?;
