@@ -37,6 +37,7 @@ from scipy.optimize import minimize
 
 import slipmpc
 from slipmpc.control import default_models_dir
+from slipmpc.control.proactive import variant_suffix
 
 STATE = ("lstm1_h", "lstm1_c", "lstm2_h", "lstm2_c", "last_tactile", "robot_state")
 
@@ -83,10 +84,11 @@ def cases(data: Path | None, steps: int, seed: int) -> list[tuple[np.ndarray, ..
 class Peers:
     """The two Python optimisers over the same models."""
 
-    def __init__(self, models: Path, config: dict[str, Any]) -> None:
-        self.fused = session(models / "actp_slip.onnx")
-        self.encode = session(models / "actp_encode.onnx")
-        self.rollout = session(models / "actp_rollout_slip.onnx")
+    def __init__(self, models: Path, config: dict[str, Any], variant: str = "") -> None:
+        suffix = variant_suffix(variant)
+        self.fused = session(models / f"actp_slip{suffix}.onnx")
+        self.encode = session(models / f"actp_encode{suffix}.onnx")
+        self.rollout = session(models / f"actp_rollout_slip{suffix}.onnx")
         self.basis = slipmpc.GaussianBasis(config["n_basis"], config["horizon"], config["width"])
         self.phi = self.basis.matrix
         self.cfg = config
@@ -222,11 +224,12 @@ def main() -> int:
     overrides = {} if args.threshold is None else {"threshold": args.threshold}
     ctl = slipmpc.ProactiveController.from_pretrained(models, variant=args.variant, **overrides)
     cfg = ctl.config
-    peers = Peers(models, cfg)
+    peers = Peers(models, cfg, args.variant)  # the same graphs as the Rust controller
     data = cases(args.data, args.steps, args.seed)
     results: dict[str, Any] = {
         "machine": {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count()},
         "models": str(models),
+        "variant": args.variant or "paper",
         "config": cfg,
         "steps": args.steps,
     }
