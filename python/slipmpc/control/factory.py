@@ -32,15 +32,21 @@ LABELS: dict[str, str] = {
 #: ``slipmpc experiment tune`` (docs/results/tuning/tune.md): per-step twist change bounds,
 #: threshold and search width. Without a ``threshold`` key the models' calibrated threshold
 #: (metadata) is used.
+NARROW_SEARCH: dict[str, Any] = {
+    "initial_std": [0.03, 0.05, 0.05, 0.03, 0.05, 0.05],
+    "warm_start": False,
+}
+"""A narrow initial spread and no warm start: keeps the search near the reference, where the
+learned models were trained (wide searches find plans the models wrongly call safe). Also the
+Rust optimiser's defaults."""
 TRAJECTORY_CONFIG: dict[str, dict[str, Any]] = {
     # Both: ±0.05 m/s and ±0.13 rad/s per 50 ms step (1 m/s², 2.7 rad/s²), the calibrated
-    # threshold, the narrow search (eval.experiments.NARROW_SEARCH). The bounds alone
-    # ("projection only") give RTS 6.0 on the tuning set; with prediction 2.2, reactive 4.4.
+    # threshold, the narrow search. The bounds alone ("projection only") give RTS 6.0 on the
+    # tuning set; with prediction 2.2, reactive 4.4.
     c: {
         "lower": [-0.05, -0.05, -0.05, -0.4 / 3, -0.4 / 3, -0.4 / 3],
         "upper": [0.05, 0.05, 0.05, 0.4 / 3, 0.4 / 3, 0.4 / 3],
-        "initial_std": [0.03, 0.05, 0.05, 0.03, 0.05, 0.05],
-        "warm_start": False,
+        **NARROW_SEARCH,
     }
     for c in ("proactive", "reactive-traj")
 }
@@ -112,6 +118,7 @@ __all__ = [
     "CONTROLLERS",
     "GRIP_FORCE_CONFIG",
     "LABELS",
+    "NARROW_SEARCH",
     "TRAJECTORY_CONFIG",
     "ControllerSettings",
     "check_controller",

@@ -34,6 +34,7 @@ from slipmpc.control.factory import (
     CONTROLLERS,
     GRIP_FORCE_CONFIG,
     LABELS,
+    NARROW_SEARCH,
     TRAJECTORY_CONFIG,
     ControllerSettings,
 )
@@ -522,17 +523,15 @@ GRIP_GRID: dict[str, tuple[float, ...]] = {
 TRAJ_GRID: dict[str, tuple[Any, ...]] = {
     "bound": (0.05, 0.07, 0.1, 0.15),
     "threshold": (None, 0.5),
-    "search": ("default", "narrow"),
+    "search": ("wide", "narrow"),
 }
 """Linear per-step bound (m/s; angular 8/3 of it, rad/s) × threshold (None: calibrated) ×
-search (``default``: the Rust optimiser's spread with warm start; ``narrow``: see
-:data:`NARROW_SEARCH`)."""
-NARROW_SEARCH: dict[str, Any] = {
-    "initial_std": [0.03, 0.05, 0.05, 0.03, 0.05, 0.05],
-    "warm_start": False,
+search (:data:`WIDE_SEARCH` or :data:`slipmpc.control.factory.NARROW_SEARCH`)."""
+WIDE_SEARCH: dict[str, Any] = {
+    "initial_std": [0.05, 0.2, 0.2, 0.1, 0.2, 0.2],
+    "warm_start": True,
 }
-"""A narrower initial spread and no warm start: keeps the search near the reference, where
-the learned models were trained (wide searches find plans the models wrongly call safe)."""
+"""The optimiser's first defaults: a wide initial spread, warm-started from the last step."""
 PROJECTION_ONLY = 1.0
 """Threshold of the ablation "reference projected onto the bounds, never optimised" (no step
 is ever predicted to slip at threshold 1): what the acceleration bounds do on their own."""
@@ -542,15 +541,15 @@ TUNE_OBJECTS: tuple[str, ...] = ("Cheezeit", "PuffPastry", "BreadSticks", "Batte
 """Training objects that slip most in open loop (docs/figures/slip_calibration.json)."""
 
 
-def _traj_override(
-    bound: float, threshold: float | None, search: str = "default"
-) -> dict[str, Any]:
+def _traj_override(bound: float, threshold: float | None, search: str = "") -> dict[str, Any]:
+    """Grid point: bounds, threshold (None: calibrated), search ``wide``, ``narrow`` or ``""``
+    (the optimiser's defaults)."""
     lin, ang = bound, bound * 8.0 / 3.0
     cfg: dict[str, Any] = {"lower": [-lin] * 3 + [-ang] * 3, "upper": [lin] * 3 + [ang] * 3}
     if threshold is not None:
         cfg["threshold"] = threshold
-    if search == "narrow":
-        cfg.update(NARROW_SEARCH)
+    if search:
+        cfg.update({"wide": WIDE_SEARCH, "narrow": NARROW_SEARCH}[search])
     return {"trajectory": cfg}
 
 
@@ -566,7 +565,7 @@ def _label(ov: dict[str, Any]) -> str:
         if t.get("threshold") == PROJECTION_ONLY:
             return f"{bounds}, projection only (never optimised)"
         th = f"{t['threshold']:g}" if "threshold" in t else "calibrated"
-        search = "narrow" if "initial_std" in t else "default"
+        search = "wide" if t.get("warm_start") else "narrow"
         return f"{bounds}, threshold {th}, {search} search"
     return "reference as is"
 
