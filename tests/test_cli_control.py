@@ -66,10 +66,12 @@ def test_demo_prints_a_table_and_saves_a_figure(
 
 def test_experiment_reactive_vs_proactive_writes_json_md_png(models: Path, tmp_path: Path) -> None:
     argv = ["experiment", "reactive-vs-proactive", "--out", str(tmp_path), "--repeats", "1"]
+    argv += ["--motions", "TM-2", "--profiles", "Quintic"]
     assert main([*argv, "--workers", "1", "--quiet", "--models-dir", str(models)]) == 0
     d = json.loads((tmp_path / "reactive_vs_proactive.json").read_text())
     assert set(d["aggregate"]) == {"open-loop", "reactive-traj", "proactive"}
     assert len(d["trials"]) == 3
+    assert {(t["motion"], t["profile"]) for t in d["trials"]} == {("TM-2", "quintic")}
     assert "| Control |" in (tmp_path / "reactive_vs_proactive.md").read_text()
     assert (tmp_path / "reactive_vs_proactive.png").is_file()
 
@@ -93,6 +95,11 @@ def test_experiment_reactive_vs_proactive_writes_json_md_png(models: Path, tmp_p
         ),
         (["run", "--controller", "open-loop", "--object", "Domino", "--goal", "a,b,c"], "x,y,z"),
         (["experiment", "table9", "--out", "/tmp/x"], "invalid choice"),
+        (
+            ["experiment", "table1", "--out", "/tmp/x", "--motions", "TM-1,TM-9"],
+            "valid motions: TM-1, TM-2, TM-3",
+        ),
+        (["experiment", "table1", "--out", "/tmp/x", "--profiles", "sine"], "valid profiles"),
     ],
 )
 def test_bad_arguments_exit_nonzero_with_clear_messages(

@@ -185,6 +185,17 @@ def _cmd_experiment(args: argparse.Namespace) -> int:
         from slipmpc.sim.objects import resolve_objects
 
         cfg = replace(cfg, objects=tuple(o.name for o in resolve_objects(args.objects)))
+    if args.motions is not None or args.profiles is not None:
+        from slipmpc.eval.runner import normalise_motion, normalise_profile
+
+        def names(text: str | None, check: Callable[[str], str]) -> tuple[str, ...] | None:
+            return None if text is None else tuple(check(t) for t in text.split(",") if t)
+
+        cfg = replace(
+            cfg,
+            motions=names(args.motions, normalise_motion),
+            profiles=names(args.profiles, normalise_profile),
+        )
     payload = run_experiment(args.name, cfg)
     md = args.out / f"{args.name.replace('-', '_')}.md"
     if md.is_file():
@@ -325,6 +336,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--repeats", type=_positive_int, default=None, help="repeats per condition")
     p.add_argument("--workers", type=_positive_int, default=os.cpu_count() or 1, help="processes")
     p.add_argument("--objects", default=None, help="override the objects (names, train, test)")
+    p.add_argument("--motions", default=None, help="override the motions, e.g. TM-2,TM-3")
+    p.add_argument("--profiles", default=None, help="override the profiles, e.g. quintic")
     p.add_argument("--models-dir", type=Path, default=None, help=models_help)
     p.add_argument("--variant", choices=VARIANT_CHOICES, default="paper", help=variant_help)
     p.add_argument("--quiet", action="store_true", help="no progress bar")

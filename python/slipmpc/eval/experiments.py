@@ -445,8 +445,10 @@ def reactive_vs_proactive(cfg: ExperimentConfig) -> dict[str, Any]:
     """Proactive vs reactive trajectory modulation, TM-1 trapezoid, Domino, ten trials."""
     repeats = cfg.repeats or 10
     objects = cfg.objects or ("Domino",)
+    motions = cfg.motions or ("tm1",)
+    profiles = cfg.profiles or ("trapezoid",)
     controllers = ("open-loop", "reactive-traj", "proactive")
-    jobs = _grid_jobs(controllers, objects, ("tm1",), ("trapezoid",), repeats, keep_series=True)
+    jobs = _grid_jobs(controllers, objects, motions, profiles, repeats, keep_series=True)
     results, wall = _run(cfg, jobs, "reactive-vs-proactive")
     lines = [_fmt_row(["Control", *HEAD]), _fmt_row(["---"] * (1 + len(HEAD)))]
     agg: dict[str, Any] = {}
@@ -461,8 +463,10 @@ def reactive_vs_proactive(cfg: ExperimentConfig) -> dict[str, Any]:
         return "n/a (reactive RTS 0)" if math.isnan(v) else f"{v:.0%}"
 
     md = (
-        "# Proactive vs reactive trajectory modulation (simulation): TM-1 trapezoid, "
-        f"{', '.join(objects)}\n\n{repeats} trials per controller, {wall:.0f} s.\n\n"
+        "# Proactive vs reactive trajectory modulation (simulation): "
+        f"{', '.join(motion_label(m) for m in motions)} {', '.join(profiles)}, "
+        f"{', '.join(objects)}\n\n{repeats} trials per controller and condition, "
+        f"{wall:.0f} s.\n\n"
         + "\n".join(lines)
         + f"\n\nProactive vs reactive: RTS reduction {fmt(r_rts)} (paper 63 %, target ≥ 60 %), "
         f"MOR reduction {fmt(r_mor)} (paper 35 %).\n"
