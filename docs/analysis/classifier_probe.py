@@ -25,6 +25,7 @@ import torch
 from torch import nn
 
 from slipmpc.models.data import load_trials
+from slipmpc.models.metrics import prf
 from slipmpc.models.normalisation import default_shear_indices
 from slipmpc.models.windows import CONTEXT, make_windows, split_trials
 
@@ -73,18 +74,11 @@ def inputs(w, kind, trs):
 
 
 def metrics(p, y, th):
-    pred = p >= th
-    tp = (pred & y).sum()
-    fp = (pred & ~y).sum()
-    fn = (~pred & y).sum()
-    pr = tp / max(tp + fp, 1)
-    rc = tp / max(tp + fn, 1)
-    return dict(
-        threshold=float(th),
-        precision=float(pr),
-        recall=float(rc),
-        f1=float(2 * pr * rc / max(pr + rc, 1e-9)),
-    )
+    m = prf(p >= th, y)  # the project's P/R/F1 (None when undefined, counted as 0 here)
+    return {
+        "threshold": float(th),
+        **{k: float(m[k] or 0.0) for k in ("precision", "recall", "f1")},
+    }
 
 
 def operating(p, y):

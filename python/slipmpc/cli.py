@@ -122,7 +122,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     settings = _settings(args)
     controller = make_controller(name, settings)  # type: ignore[arg-type]
     try:  # the monitor logs slip on the current frames; open loop runs without models too
-        monitor: SlipDetector | None = SlipDetector(settings.models_dir, 1, settings.variant)  # type: ignore[attr-defined]
+        monitor: SlipDetector | None = SlipDetector(
+            settings.models_dir, settings.threads, settings.variant
+        )  # type: ignore[attr-defined]
     except (ValueError, FileNotFoundError):
         if name != "open-loop":
             raise

@@ -114,9 +114,11 @@ def false_alarm_rotation(
     """
     if any(t.rotation_deg is None for t in trials):
         return None
-    steps = w.start[:, None] + CONTEXT + np.arange(w.slip_target.shape[1])[None, :]
-    rot = [np.abs(np.asarray(t.rotation_deg)) for t in trials]
-    max_rot = np.array([rot[i][s].max() for i, s in zip(w.trial_index, steps, strict=True)])
+    # All trials' rotations end to end; a window's horizon steps index into it by offset.
+    rot = np.abs(np.concatenate([np.asarray(t.rotation_deg) for t in trials]))
+    offset = np.cumsum([0] + [len(t) for t in trials[:-1]])[w.trial_index]
+    steps = (offset + w.start + CONTEXT)[:, None] + np.arange(w.slip_target.shape[1])[None, :]
+    max_rot = rot[steps].max(axis=1)
     negatives = ~w.slip_target.any(axis=1)
     edges = (*ROTATION_BINS_DEG, np.inf)
     bins = {}
