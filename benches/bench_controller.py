@@ -15,9 +15,11 @@ Peers:
 Per method: latency percentiles (ms), the objective ‖ζ‖² of the returned plan, and how often
 the returned plan satisfies the constraints (predicted slip-free by the same model at the
 controller's threshold *and* inside the acceleration bounds). Results are printed and written
-as JSON.
+as JSON. With ``--precision int8`` the Rust step and the split-graph CEM roll candidates out
+with the int8 graph; satisfaction is still judged by the float model.
 
     python benches/bench_controller.py [--models DIR] [--data test.h5] [--steps 40]
+        [--variant small] [--precision int8]
 """
 
 from __future__ import annotations
@@ -84,11 +86,17 @@ def cases(data: Path | None, steps: int, seed: int) -> list[tuple[np.ndarray, ..
 class Peers:
     """The two Python optimisers over the same models."""
 
-    def __init__(self, models: Path, config: dict[str, Any], variant: str = "") -> None:
+    def __init__(
+        self, models: Path, config: dict[str, Any], variant: str = "", precision: str = "fp32"
+    ) -> None:
         suffix = variant_suffix(variant)
         self.fused = session(models / f"actp_slip{suffix}.onnx")
         self.encode = session(models / f"actp_encode{suffix}.onnx")
-        self.rollout = session(models / f"actp_rollout_slip{suffix}.onnx")
+        # The candidates go through the rollout graph the Rust controller uses; so does the
+        # fast-path check with int8 (encode + rollout at batch 1), as in the Rust controller.
+        tail = "_int8" if precision == "int8" else ""
+        self.rollout = session(models / f"actp_rollout_slip{suffix}{tail}.onnx")
+        self.int8 = precision == "int8"
         self.basis = slipmpc.GaussianBasis(config["n_basis"], config["horizon"], config["width"])
         self.phi = self.basis.matrix
         self.cfg = config
@@ -181,7 +189,14 @@ class Peers:
     def fast_path(self, tactile, robot, reference, observed) -> np.ndarray | None:
         """The reference (projected) when it is predicted slip-free, as the paper executes."""
         plan = slipmpc.project_acceleration(reference, observed, self.lower, self.upper)
-        p = self.slip_fused(tactile, robot, plan)
+        if self.int8:
+            state = self.encode.run(
+                list(STATE), {"tactile_context": tactile[None], "robot_context": robot[None]}
+            )
+            feeds = dict(zip(STATE, state, strict=True)) | {"actions": plan[None]}
+            p = self.rollout.run(["slip_prob"], feeds)[0][0]
+        else:
+            p = self.slip_fused(tactile, robot, plan)
         return plan if np.all(p < self.cfg["threshold"]) else None
 
 
@@ -204,10 +219,38 @@ def summary(times: list[float], objectives: list[float], ok: list[bool], evals: 
     }
 
 
+def machine() -> dict[str, Any]:
+    """What the figures were measured on: they move with the CPU's vector units."""
+    model, flags = platform.processor() or platform.machine(), set()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            key, _, value = line.partition(":")
+            if key.strip() == "model name":
+                model = value.strip()
+            elif key.strip() == "flags":
+                flags = set(value.split())
+                break
+    except OSError:
+        pass
+    vector = [f for f in ("avx2", "fma", "avx512f", "avx512_vnni", "amx_int8") if f in flags]
+    return {
+        "cpu": model,
+        "vector_flags": vector,
+        "cores": os.cpu_count(),
+        "onnxruntime": ort.__version__,
+    }
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--models", type=Path, default=None, help="models dir (default: shipped)")
     ap.add_argument("--variant", default="", help='"" (paper size) or "small"')
+    ap.add_argument(
+        "--precision",
+        choices=("fp32", "int8"),
+        default="fp32",
+        help="rollout graph of the Rust step and the split-graph CEM peer",
+    )
     ap.add_argument("--data", type=Path, default=None, help="HDF5 data set for real contexts")
     ap.add_argument("--steps", type=int, default=40)
     ap.add_argument("--peer-steps", type=int, default=10, help="steps for the slow trust-constr")
@@ -222,14 +265,17 @@ def main() -> int:
     args = ap.parse_args()
     models = args.models or default_models_dir()
     overrides = {} if args.threshold is None else {"threshold": args.threshold}
-    ctl = slipmpc.ProactiveController.from_pretrained(models, variant=args.variant, **overrides)
+    ctl = slipmpc.ProactiveController.from_pretrained(
+        models, variant=args.variant, precision=args.precision, **overrides
+    )
     cfg = ctl.config
-    peers = Peers(models, cfg, args.variant)  # the same graphs as the Rust controller
+    peers = Peers(models, cfg, args.variant, args.precision)  # the Rust controller's graphs
     data = cases(args.data, args.steps, args.seed)
     results: dict[str, Any] = {
-        "machine": {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count()},
+        "machine": machine(),
         "models": str(models),
         "variant": args.variant or "paper",
+        "precision": args.precision,
         "config": cfg,
         "steps": args.steps,
     }
@@ -274,6 +320,11 @@ def main() -> int:
     record("trust_constr", with_fast_path(peers.trust_constr), data[: args.peer_steps])
     for name, (t, o, s, e) in rows.items():
         results[name] = summary(t, o, s, e)
+        # The steps that optimised (the others took the fast path): the full search's latency.
+        full = [i for i, n in enumerate(e) if n > 1]
+        if full:
+            pick = [[x[i] for i in full] for x in (t, o, s, e)]
+            results[name]["optimised_steps"] = summary(*pick)
     results["rust_share_outside_inference_median"] = float(np.median(outside))
     results["optimised_share"] = float(np.mean([n > 1 for n in rows["rust_step"][3]]))
     r, c, tc = results["rust_step"], results["numpy_cem"], results["trust_constr"]

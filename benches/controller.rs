@@ -58,6 +58,7 @@ fn inputs() -> (Vec<f32>, Vec<f32>, Vec<f32>, [f32; 6]) {
 fn controller(
     dir: &Path,
     suffix: &str,
+    rollout: &str,
     threads: usize,
     threshold: f64,
 ) -> Option<ProactiveController<SplitSlipModel>> {
@@ -65,7 +66,7 @@ fn controller(
     let model = SplitSlipModel::load(
         env,
         &dir.join(format!("actp_encode{suffix}.onnx")),
-        &dir.join(format!("actp_rollout_slip{suffix}.onnx")),
+        &dir.join(rollout),
         10,
         threads,
     )
@@ -89,16 +90,23 @@ fn step(c: &mut Criterion) {
     let (tactile, robot, reference, observed) = inputs();
     let mut group = c.benchmark_group("step");
     group.sample_size(30);
-    // Paper-size models (hidden 200), and the small variant (hidden 64) where it is shipped.
-    for (variant, suffix) in [("paper", ""), ("small", "_small")] {
-        if !dir.join(format!("actp_encode{suffix}.onnx")).is_file() {
+    // Paper-size models (hidden 200) with the fp32 and the int8 rollout graph, and the small
+    // variant (hidden 64), where they are shipped.
+    for (variant, suffix, precision) in [
+        ("paper", "", ""),
+        ("paper_int8", "", "_int8"),
+        ("small", "_small", ""),
+    ] {
+        let rollout = format!("actp_rollout_slip{suffix}{precision}.onnx");
+        if !dir.join(format!("actp_encode{suffix}.onnx")).is_file() || !dir.join(&rollout).is_file()
+        {
             continue;
         }
         for threads in [1, 2] {
             // Threshold 1.0: nothing is predicted to slip, the reference runs (fast path).
             // Threshold 1e-6: every plan is predicted to slip, so every iteration runs.
             for (label, threshold) in [("fast_path", 1.0), ("full", 1e-6)] {
-                let Some(mut ctl) = controller(&dir, suffix, threads, threshold) else {
+                let Some(mut ctl) = controller(&dir, suffix, &rollout, threads, threshold) else {
                     eprintln!(
                         "controller bench: could not load the {variant} models in {}",
                         dir.display()

@@ -20,6 +20,8 @@ Handler = Callable[[argparse.Namespace], int]
 
 VARIANT_CHOICES = ("paper", "small")
 """``--variant`` values (``paper`` is the default variant ``""`` of the model files)."""
+PRECISION_CHOICES = ("fp32", "int8")
+"""``--precision`` values (``slipmpc.control.proactive.PRECISIONS``)."""
 
 
 def _cmd_collect(args: argparse.Namespace) -> int:
@@ -98,7 +100,9 @@ def _settings(args: argparse.Namespace) -> object:
 
     models = None if args.models_dir is None else str(args.models_dir)
     variant = "" if args.variant == "paper" else args.variant
-    return ControllerSettings(models_dir=models, variant=variant, threads=1)
+    return ControllerSettings(
+        models_dir=models, variant=variant, precision=args.precision, threads=1
+    )
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -210,6 +214,7 @@ DELEGATED: dict[str, str] = {
     "train": "train_main",
     "export": "export_main",
     "evaluate-models": "evaluate_main",
+    "quantize": "quantize_main",
 }
 """Subcommands handed to :mod:`slipmpc.models` entry points with the rest of argv."""
 
@@ -284,6 +289,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     models_help = "directory of the ONNX models (default: the shipped ones)"
     variant_help = "model size: paper (hidden 200, default) or small (hidden 64, *_small.onnx)"
+    precision_help = (
+        "proactive rollout graph: fp32 (default) or int8 (actp_rollout_slip*_int8.onnx, faster)"
+    )
 
     p = sub.add_parser(
         "demo",
@@ -299,6 +307,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", type=Path, default=None, help="also write all logs as JSON here")
     p.add_argument("--models-dir", type=Path, default=None, help=models_help)
     p.add_argument("--variant", choices=VARIANT_CHOICES, default="paper", help=variant_help)
+    p.add_argument("--precision", choices=PRECISION_CHOICES, default="fp32", help=precision_help)
     p.set_defaults(handler=_cmd_demo)
 
     p = sub.add_parser(
@@ -321,6 +330,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", type=Path, default=None, help="save a figure of the trial here")
     p.add_argument("--models-dir", type=Path, default=None, help=models_help)
     p.add_argument("--variant", choices=VARIANT_CHOICES, default="paper", help=variant_help)
+    p.add_argument("--precision", choices=PRECISION_CHOICES, default="fp32", help=precision_help)
     p.set_defaults(handler=_cmd_run)
 
     p = sub.add_parser(
@@ -342,6 +352,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--profiles", default=None, help="override the profiles, e.g. quintic")
     p.add_argument("--models-dir", type=Path, default=None, help=models_help)
     p.add_argument("--variant", choices=VARIANT_CHOICES, default="paper", help=variant_help)
+    p.add_argument("--precision", choices=PRECISION_CHOICES, default="fp32", help=precision_help)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(handler=_cmd_experiment)
 
@@ -349,6 +360,7 @@ def build_parser() -> argparse.ArgumentParser:
         ("train", "train_main", "train ACTP and the slip classifier (needs torch)"),
         ("export", "export_main", "export trained models to ONNX (needs torch)"),
         ("evaluate-models", "evaluate_main", "evaluate exported models per object"),
+        ("quantize", "quantize_main", "add the int8 rollout graph to exported models (torch)"),
     ):
         p = sub.add_parser(name, help=text, add_help=False, description=text)
         p.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)

@@ -62,6 +62,7 @@ class ControllerSettings:
     Attributes:
         models_dir: directory of the ONNX models (None: the shipped ones).
         variant: ``""`` (paper-size models) or ``"small"`` (the ``*_small.onnx`` ones).
+        precision: ``"fp32"`` or ``"int8"`` rollout graph of the proactive controller.
         threads: onnxruntime intra-op threads.
         grip_force: constant (or initial) grip force per finger, N.
         trajectory: optimiser config overrides for ``proactive`` / ``reactive-traj``.
@@ -70,6 +71,7 @@ class ControllerSettings:
 
     models_dir: str | None = None
     variant: str = ""
+    precision: str = "fp32"
     threads: int = 1
     grip_force: float = DEFAULT_GRIP_FORCE
     trajectory: dict[str, Any] = field(default_factory=dict)
@@ -105,7 +107,7 @@ def make_controller(name: str, settings: ControllerSettings | None = None) -> Co
     config = {**TRAJECTORY_CONFIG[key], **s.trajectory}
     if key == "proactive":
         core: ProactiveController = ProactiveController.from_pretrained(
-            models, threads=s.threads, variant=s.variant, **config
+            models, threads=s.threads, variant=s.variant, precision=s.precision, **config
         )
     else:
         core = ReactiveTrajectoryController.from_pretrained(

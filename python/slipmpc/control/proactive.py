@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy.typing as npt
 
-from slipmpc._core import ControllerCore, ModelFileError, StepResult
+from slipmpc._core import ControllerCore, ModelFileError, ParameterError, StepResult
 
 from .runtime_library import onnxruntime_library
 
@@ -17,6 +17,9 @@ CONTRACT_FILES = ("actp{suffix}.onnx", "slip_classifier{suffix}.onnx")
 """The DESIGN.md §4 contract graphs (used when the split graphs are absent)."""
 VARIANTS = ("", "small")
 """Model variants: ``""`` the paper-size models, ``"small"`` the ``*_small.onnx`` ones."""
+PRECISIONS = ("fp32", "int8")
+"""Rollout graph precisions: ``fp32`` (``actp_rollout_slip{suffix}.onnx``) or ``int8``
+(``actp_rollout_slip{suffix}_int8.onnx``, written by ``slipmpc quantize``)."""
 
 
 def variant_suffix(variant: str) -> str:
@@ -24,6 +27,18 @@ def variant_suffix(variant: str) -> str:
     if variant not in VARIANTS:
         raise ModelFileError(f"unknown model variant {variant!r}; valid variants: {VARIANTS}")
     return f"_{variant}" if variant else ""
+
+
+def int8_rollout(root: Path, variant: str = "") -> Path:
+    """The int8 rollout graph of ``variant`` in ``root``; ModelFileError if it is absent."""
+    path = root / f"actp_rollout_slip{variant_suffix(variant)}_int8.onnx"
+    if not path.is_file():
+        present = sorted(p.name for p in root.glob("*.onnx")) if root.is_dir() else []
+        raise ModelFileError(
+            f"precision 'int8' needs {path.name} in {str(root)!r} (write it with `slipmpc "
+            f"quantize --models {root}`); found: {present or 'none'}"
+        )
+    return path
 
 
 def default_models_dir() -> Path:
@@ -122,6 +137,7 @@ class ProactiveController:
         models_dir: str | Path | None = None,
         threads: int = 1,
         variant: str = "",
+        precision: str = "fp32",
         **config: Any,
     ) -> ProactiveController:
         """Load the shipped models (``models_dir=None``) or those of ``models_dir``.
@@ -131,6 +147,9 @@ class ProactiveController:
                 (preferred) or ``actp.onnx`` + ``slip_classifier.onnx``.
             threads: ONNX Runtime intra-op threads (1 leaves a core to the simulation).
             variant: ``""`` (paper-size models) or ``"small"`` (``*_small.onnx``).
+            precision: ``"fp32"`` or ``"int8"``: candidates are rolled out by the int8 graph
+                ``actp_rollout_slip{_variant}_int8.onnx`` (2-3x faster; its accuracy cost is
+                in the model card); the context encoder stays fp32.
             **config: optimiser settings, see :attr:`config` for the keys and defaults
                 (``samples``, ``iterations``, ``elites``, ``threshold``, ``lower``/``upper``
                 per-step twist change bounds, ``seed``, ...). ``threshold`` defaults to the
@@ -141,9 +160,19 @@ class ProactiveController:
             OnnxRuntimeError: the onnxruntime library is missing or too old.
             ParameterError: an unknown or out-of-range config key.
         """
+        if precision not in PRECISIONS:
+            raise ParameterError(f"unknown precision {precision!r}; valid precisions: {PRECISIONS}")
         root = default_models_dir() if models_dir is None else Path(models_dir)
         mode, first, second = model_files(root, variant)
-        fused = root / f"actp_slip{variant_suffix(variant)}.onnx"
+        fused: Path | None = root / f"actp_slip{variant_suffix(variant)}.onnx"
+        if precision == "int8":
+            if mode != "split":
+                raise ModelFileError(
+                    f"precision 'int8' needs the split graphs {SPLIT_FILES} in {str(root)!r}"
+                )
+            # The fast path then checks the reference with encode + the int8 rollout at batch
+            # 1, which is faster than the float fused graph.
+            second, fused = int8_rollout(root, variant), None
         config = with_calibrated_threshold(config, second)
         core = ControllerCore(
             str(onnxruntime_library()),
@@ -152,7 +181,7 @@ class ProactiveController:
             str(second),
             threads,
             config,
-            str(fused) if mode == "split" and fused.is_file() else None,
+            str(fused) if mode == "split" and fused is not None and fused.is_file() else None,
         )
         return cls(core, (first, second))
 
@@ -235,10 +264,12 @@ class ReactiveTrajectoryController(ProactiveController):
 
 
 __all__ = [
+    "PRECISIONS",
     "ProactiveController",
     "ReactiveTrajectoryController",
     "StepResult",
     "default_models_dir",
+    "int8_rollout",
     "model_files",
     "variant_suffix",
 ]

@@ -88,6 +88,7 @@ def _header(cfg: ExperimentConfig, name: str, wall: float, repeats: int) -> dict
         "workers": cfg.workers,
         "models_dir": cfg.settings.models_dir or "shipped",
         "model_variant": cfg.settings.variant or "paper",
+        "precision": cfg.settings.precision,
         "trajectory_config": {
             c: {**TRAJECTORY_CONFIG[c], **cfg.settings.trajectory} for c in TRAJECTORY_CONFIG
         },

@@ -32,7 +32,9 @@ class Job:
         controller: registry name.
         spec: the task.
         overrides: JSON object string of :class:`ControllerSettings` field overrides
-            (``{"trajectory": {...}}`` or ``{"grip": {...}}``), ``""`` for none.
+            (``{"trajectory": {...}}``, ``{"grip": {...}}``, ``{"variant": "small"}``,
+            ``{"precision": "int8"}``), ``""`` for none. The monitor keeps the base
+            settings' variant, so the logged detections stay comparable across jobs.
         tag: free label carried to the result (e.g. the tuning grid point).
         keep_series: return the trial's series (else metrics only).
     """
@@ -78,7 +80,8 @@ class _Worker:
             extra = json.loads(overrides) if overrides else {}
             settings = ControllerSettings(
                 models_dir=self.base.models_dir,
-                variant=self.base.variant,
+                variant=extra.get("variant", self.base.variant),
+                precision=extra.get("precision", self.base.precision),
                 threads=self.base.threads,
                 grip_force=extra.get("grip_force", self.base.grip_force),
                 trajectory={**self.base.trajectory, **extra.get("trajectory", {})},

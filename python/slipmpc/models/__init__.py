@@ -4,7 +4,8 @@ Importing this package does not import torch (torch is in the optional ``train``
 the torch-based pieces are loaded on first use:
 
 * :func:`train_main` (``slipmpc train``), :func:`export_main` (``slipmpc export``),
-  :func:`evaluate_main` (``slipmpc evaluate-models``): argparse entry points taking ``argv``;
+  :func:`evaluate_main` (``slipmpc evaluate-models``), :func:`quantize_main` (``slipmpc
+  quantize``): argparse entry points taking ``argv``;
 * :func:`export_random`: randomly initialised models of the real architecture, exported with
   the exact ONNX contract (for the Rust controller's tests and benches);
 * :class:`ACTP`, :class:`SlipClassifier` and their configs (torch modules);
@@ -36,6 +37,8 @@ _LAZY = {
     "TrainConfig": ".train",
     "evaluate_models": ".evaluate",
     "load_trials": ".data",
+    "import_models": ".onnx_import",
+    "export_int8_rollout": ".quantize",
 }
 
 
@@ -66,6 +69,13 @@ def evaluate_main(argv: Sequence[str] | None = None) -> int:
     return f(argv)
 
 
+def quantize_main(argv: Sequence[str] | None = None) -> int:
+    """``slipmpc quantize`` (see ``slipmpc quantize --help``)."""
+    from .quantize import quantize_main as f
+
+    return f(argv)
+
+
 def export_random(
     out_dir: str | Path, hidden: int = 200, seed: int = 0, suffix: str = ""
 ) -> dict[str, Any]:
@@ -91,6 +101,7 @@ __all__ = [
     "export_main",
     "export_random",
     "load_session",
+    "quantize_main",
     "make_windows",
     "split_trials",
     "train_main",

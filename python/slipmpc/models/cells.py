@@ -1,0 +1,131 @@
+"""The rollout + classifier graph with every LSTM step written as one GEMM, for int8 inference.
+
+ONNX Runtime quantises ``MatMul``/``Gemm`` dynamically to int8 and runs them on the CPU's
+int8 units (VNNI, AMX), but its quantised ``LSTM`` op is barely faster than the float one
+(1.2x measured on a batch of 64). So :class:`CellRolloutSlip` computes exactly what
+``ACTP.rollout`` followed by ``SlipClassifier.forward`` computes, with each LSTM step as one
+GEMM on ``cat(x, h)`` plus the gate arithmetic; the quantised graph then does its heavy work
+in int8 (2.4x faster at 64 candidates, paper-size). The float export is checked against the
+module form to :data:`slipmpc.models.export.PARITY_TOL` before it is quantised.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+
+from slipmpc import InputError
+
+from .actp import ACTP
+from .classifier import SlipClassifier
+
+# torch's gate blocks are (i, f, g, o); reordered to (i, f, o, g) so one sigmoid covers the
+# first three.
+_GATE_ORDER = (0, 1, 3, 2)
+
+
+class LSTMStep(nn.Module):
+    """One step of a single-layer ``nn.LSTM`` as a GEMM: ``(x [B, in], h, c [B, H]) → (h, c)``.
+
+    ``split`` (optional) names an input block ``[start, stop)`` of ``x`` whose part of the
+    gates the caller computes beforehand for all steps at once (:meth:`input_gates`); ``x``
+    then holds only the other columns.
+    """
+
+    def __init__(self, lstm: nn.LSTM, pre: tuple[int, int] | None = None) -> None:
+        super().__init__()
+        if lstm.num_layers != 1 or not lstm.bias or lstm.proj_size or lstm.bidirectional:
+            raise InputError(
+                "LSTMStep takes a single-layer, unidirectional nn.LSTM with biases and no "
+                f"projection, got {lstm}"
+            )
+        h = lstm.hidden_size
+        w = torch.cat([lstm.weight_ih_l0, lstm.weight_hh_l0], dim=1).detach()  # [4H, in + H]
+        b = (lstm.bias_ih_l0 + lstm.bias_hh_l0).detach()
+        w = torch.cat([w[k * h : (k + 1) * h] for k in _GATE_ORDER]).t()  # [in + H, 4H]
+        b = torch.cat([b[k * h : (k + 1) * h] for k in _GATE_ORDER])
+        keep = torch.ones(w.shape[0], dtype=torch.bool)
+        if pre is not None:
+            keep[pre[0] : pre[1]] = False
+            self.register_buffer("pre_weight", w[~keep].contiguous())
+        self.hidden = h
+        self.register_buffer("weight", w[keep].contiguous())
+        self.register_buffer("bias", b)
+
+    def input_gates(self, x: Tensor) -> Tensor:
+        """``[..., stop - start]`` block of the inputs → its share of the gates ``[..., 4H]``
+        (bias included)."""
+        return torch.matmul(x, self.pre_weight) + self.bias
+
+    def forward(
+        self, x: Tensor, h: Tensor, c: Tensor, pre_gates: Tensor | None = None
+    ) -> tuple[Tensor, Tensor]:
+        xh = torch.cat([x, h], dim=-1)
+        if pre_gates is None:
+            gates = torch.addmm(self.bias, xh, self.weight)
+        else:
+            gates = torch.matmul(xh, self.weight) + pre_gates
+        i, f, o, g = gates.split(self.hidden, dim=-1)
+        c = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
+        return torch.sigmoid(o) * torch.tanh(c), c
+
+
+class CellRolloutSlip(nn.Module):
+    """Export wrapper with the ``actp_rollout_slip`` contract (state batch 1 or N, actions
+    [N, h, 6] → ``tactile_pred`` [N, h, 48] raw, ``slip_prob`` [N, h]) in GEMM-cell form.
+
+    Work that does not depend on the previous step leaves the loop: the action embedding's
+    share of lstm2's gates is one GEMM over all steps, and the classifier's feature scaling
+    is folded into one affine map of the normalised frames.
+    """
+
+    def __init__(self, actp: ACTP, classifier: SlipClassifier) -> None:
+        super().__init__()
+        self.actp = actp.eval()
+        self.classifier = classifier.eval()
+        hid = actp.config.hidden
+        self.lstm1 = LSTMStep(actp.lstm1)
+        self.lstm2 = LSTMStep(actp.lstm2, pre=(hid, hid + actp.config.action_embed))
+        self.slip_lstm = LSTMStep(classifier.lstm)
+        idx = classifier.feature_index
+        with torch.no_grad():
+            scale = actp.tactile_scale[idx] / classifier.feature_std
+            offset = (actp.tactile_center[idx] - classifier.feature_mean) / classifier.feature_std
+        self.register_buffer("feature_scale", scale)
+        self.register_buffer("feature_offset", offset)
+
+    def forward(
+        self,
+        lstm1_h: Tensor,
+        lstm1_c: Tensor,
+        lstm2_h: Tensor,
+        lstm2_c: Tensor,
+        last_tactile: Tensor,
+        robot_state: Tensor,
+        actions: Tensor,
+    ) -> tuple[Tensor, Tensor]:
+        a, clf = self.actp, self.classifier
+        n = actions.shape[0]
+
+        def bcast(t: Tensor) -> Tensor:
+            return t.expand(n, t.shape[1])
+
+        h1, c1, h2, c2 = bcast(lstm1_h), bcast(lstm1_c), bcast(lstm2_h), bcast(lstm2_c)
+        prev = bcast(last_tactile)
+        z = a._embed(bcast(robot_state), a.norm_twist(actions))  # [N, h, E]
+        z_gates = self.lstm2.input_gates(z)  # [N, h, 4H]
+        # Zeros from the batch, so the graph keeps a dynamic batch axis.
+        hs = actions.new_zeros(n, self.slip_lstm.hidden)
+        cs = hs
+        frames, logits = [], []
+        for k in range(actions.shape[1]):
+            if k > 0:
+                h1, c1 = self.lstm1(prev, h1, c1)
+            h2, c2 = self.lstm2(h1, h2, c2, z_gates[:, k])
+            prev = a._head(h2, prev)
+            x = prev.index_select(1, clf.feature_index) * self.feature_scale + self.feature_offset
+            hs, cs = self.slip_lstm(x, hs, cs)
+            logits.append(clf.fc2(torch.relu(clf.fc1(hs))))  # dropout: identity in eval
+            frames.append(prev)
+        pred = a.denorm_tactile(torch.stack(frames, dim=1))
+        return pred, torch.sigmoid(torch.cat(logits, dim=1))

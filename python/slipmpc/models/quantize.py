@@ -1,0 +1,199 @@
+"""int8 rollout + classifier graph: ``actp_rollout_slip{suffix}_int8.onnx``.
+
+The controller's full optimisation is bound by the GEMMs of the LSTM steps it rolls out for
+every candidate (fp32: ~100 GFLOP/s on one core, near what ONNX Runtime's MatMul reaches at
+these shapes). Written in GEMM-cell form (:mod:`.cells`) and dynamically quantised (int8
+weights, activations quantised per call), the same graph runs its GEMMs on the CPU's int8
+units, 2-3x faster than the float graph at 28-64 candidates. The cost is accuracy, which
+:func:`export_int8_rollout` measures against the float model on random inputs and, given
+data, on real windows: the slip probabilities' error and how often the "slip anywhere in the
+horizon" decision at the calibrated threshold changes.
+
+    slipmpc quantize [--models DIR] [--variant small] [--data test.h5]
+
+quantises shipped or exported models in place (their torch modules are rebuilt from the
+contract graphs by :mod:`.onnx_import`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from .actp import ACTP
+from .cells import CellRolloutSlip
+from .classifier import SlipClassifier
+from .export import PARITY_TOL, _example_inputs, _export, _RolloutSlip, model_metadata
+from .metrics import prf
+from .runtime import STATE_NAMES, load_session
+from .windows import Windows
+
+INT8_SUFFIX = "_int8"
+"""Appended to the rollout graph's stem: ``actp_rollout_slip{suffix}_int8.onnx``."""
+THRESHOLD_KEY = "slip_threshold_recall90"
+
+
+def int8_rollout_path(out_dir: str | Path, suffix: str = "") -> Path:
+    return Path(out_dir) / f"actp_rollout_slip{suffix}{INT8_SUFFIX}.onnx"
+
+
+def _feeds(actp: ACTP, windows: Windows | None, rng: np.random.Generator) -> list[dict]:
+    """Rollout feeds (state batch N, actions [N, h, 6]) from random inputs and real windows."""
+    sets = [_example_inputs(actp, bs, rng) for bs in (1, 64)]
+    if windows is not None and len(windows):
+        sets.append(
+            {
+                "tactile_context": windows.tactile_context,
+                "robot_context": windows.robot_context,
+                "actions": windows.actions,
+            }
+        )
+    out = []
+    with torch.no_grad():
+        for f in sets:
+            state = actp.encode(
+                torch.from_numpy(f["tactile_context"]), torch.from_numpy(f["robot_context"])
+            )
+            feeds = {n: s.numpy() for n, s in zip(STATE_NAMES, state, strict=True)}
+            out.append({**feeds, "actions": f["actions"]})
+    return out
+
+
+def _run_batched(sess: Any, feeds: dict[str, np.ndarray], batch: int = 256) -> np.ndarray:
+    n = len(feeds["actions"])
+    return np.concatenate(
+        [
+            sess.run(["slip_prob"], {k: v[i : i + batch] for k, v in feeds.items()})[0]
+            for i in range(0, n, batch)
+        ]
+    )
+
+
+def export_int8_rollout(
+    actp: ACTP,
+    classifier: SlipClassifier,
+    out_dir: str | Path,
+    suffix: str = "",
+    meta: dict[str, str] | None = None,
+    windows: Windows | None = None,
+) -> dict[str, Any]:
+    """Write ``actp_rollout_slip{suffix}_int8.onnx`` and measure what int8 costs.
+
+    The GEMM-cell float graph is checked against torch to :data:`PARITY_TOL` first; then
+    ``MatMul``/``Gemm`` are quantised (int8 weights with a scale per output column, uint8
+    activations quantised per call).
+
+    Returns:
+        ``{"file", "cell_parity", "random": {...}, "windows": {...}}``: per input set the max
+        and mean absolute slip-probability error against the float model, and on windows the
+        agreement of the horizon-level slip decision at the calibrated threshold plus the
+        precision/recall/F1 of both models against the labels.
+
+    Raises:
+        AssertionError: the float cell graph differs from torch by more than PARITY_TOL.
+    """
+    import onnx
+    from onnxruntime.quantization import QuantType, quantize_dynamic
+
+    actp, classifier = actp.eval().cpu(), classifier.eval().cpu()
+    md = model_metadata(actp, classifier, meta)
+    out = int8_rollout_path(out_dir, suffix)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(2)
+    feed_sets = _feeds(actp, windows, rng)
+    module = _RolloutSlip(actp, classifier).eval()
+    with torch.no_grad():
+        want = [module(*(torch.from_numpy(v) for v in f.values()))[1].numpy() for f in feed_sets]
+    n = {0: "N"}
+    dyn = {**{s: {0: "B"} for s in STATE_NAMES}, "actions": n, "tactile_pred": n, "slip_prob": n}
+    with tempfile.TemporaryDirectory() as tmp:
+        cell_path = Path(tmp) / "cell.onnx"
+        example = tuple(torch.from_numpy(v) for v in feed_sets[1].values())
+        _export(CellRolloutSlip(actp, classifier), example, cell_path, "actp_rollout_slip", dyn, md)
+        cell = load_session(cell_path, "actp_rollout_slip")
+        parity = max(
+            float(np.max(np.abs(_run_batched(cell, f) - w)))
+            for f, w in zip(feed_sets, want, strict=True)
+        )
+        if parity > PARITY_TOL:
+            raise AssertionError(f"cell-form graph differs from torch by {parity:.3g}")
+        quantize_dynamic(
+            str(cell_path),
+            str(Path(tmp) / "int8.onnx"),
+            op_types_to_quantize=["MatMul", "Gemm"],
+            weight_type=QuantType.QInt8,  # u8 weights have no fast int8 kernel (2x slower)
+            per_channel=True,  # a scale per output column: 4x less error, same speed
+        )
+        model = onnx.load(str(Path(tmp) / "int8.onnx"))
+    del model.metadata_props[:]
+    for k, v in {**md, "precision": "int8", "slipmpc_kind": "actp_rollout_slip"}.items():
+        entry = model.metadata_props.add()
+        entry.key, entry.value = k, str(v)
+    model.producer_name = "slipmpc"
+    onnx.checker.check_model(model, full_check=True)
+    partial = out.with_suffix(".onnx.partial")
+    onnx.save(model, str(partial))
+    partial.replace(out)  # a reader never sees half a graph
+
+    int8 = load_session(out, "actp_rollout_slip")
+    threshold = float(md.get(THRESHOLD_KEY, 0.5))
+    report: dict[str, Any] = {"file": str(out), "cell_parity": parity, "threshold": threshold}
+    for name, f, w in zip(("random_b1", "random_b64", "windows"), feed_sets, want, strict=False):
+        got = _run_batched(int8, f)
+        err = np.abs(got - w)
+        row: dict[str, Any] = {
+            "n": len(w),
+            "max_abs": float(err.max()),
+            "mean_abs": float(err.mean()),
+        }
+        if name == "windows" and windows is not None:
+            pred_f, pred_q = w.max(axis=1) >= threshold, got.max(axis=1) >= threshold
+            target = windows.slip_target.any(axis=1)
+            row["decision_agreement"] = float(np.mean(pred_f == pred_q))
+            row["fp32"] = prf(pred_f, target)
+            row["int8"] = prf(pred_q, target)
+        report[name] = row
+    return report
+
+
+def quantize_main(argv: Sequence[str] | None = None) -> int:
+    """``slipmpc quantize``: add the int8 rollout graph beside exported contract graphs."""
+    from slipmpc.control.proactive import default_models_dir, variant_suffix
+
+    from .onnx_import import import_models
+
+    p = argparse.ArgumentParser(
+        prog="slipmpc quantize",
+        description="Write actp_rollout_slip{suffix}_int8.onnx (GEMM-cell form, int8 weights) "
+        "from the contract graphs actp{suffix}.onnx + slip_classifier{suffix}.onnx and report "
+        "its accuracy against the float model.",
+    )
+    p.add_argument("--models", type=Path, help="models directory [the shipped models]")
+    p.add_argument("--variant", choices=("paper", "small"), default="paper")
+    p.add_argument("--data", type=Path, help="HDF5 data set for the accuracy check on windows")
+    p.add_argument("--trials", type=int, default=150, help="trials of --data to use [150]")
+    p.add_argument("--json", type=Path, help="also write the report here")
+    a = p.parse_args(argv)
+    root = a.models or default_models_dir()
+    suffix = variant_suffix("" if a.variant == "paper" else a.variant)
+    actp, clf, meta = import_models(root, suffix)
+    windows = None
+    if a.data is not None:
+        from .data import load_trials
+        from .windows import make_windows
+
+        windows = make_windows(load_trials(a.data)[: a.trials])
+    keep = {k: v for k, v in meta.items() if k != "slipmpc_kind"}
+    report = export_int8_rollout(actp, clf, root, suffix, keep, windows)
+    text = json.dumps(report, indent=2)
+    print(text)
+    if a.json is not None:
+        a.json.write_text(text + "\n")
+    return 0

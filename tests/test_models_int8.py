@@ -1,0 +1,197 @@
+"""GEMM-cell rollout, ONNX → torch import and the int8 rollout graph (``slipmpc quantize``)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("torch")
+onnx = pytest.importorskip("onnx")
+
+import torch  # noqa: E402
+
+import slipmpc  # noqa: E402
+from slipmpc import ModelFileError, ParameterError  # noqa: E402
+from slipmpc.cli import main as cli_main  # noqa: E402
+from slipmpc.models.actp import ACTP, ACTPConfig  # noqa: E402
+from slipmpc.models.cells import CellRolloutSlip, LSTMStep  # noqa: E402
+from slipmpc.models.classifier import ClassifierConfig, SlipClassifier  # noqa: E402
+from slipmpc.models.export import _RolloutSlip, export_models  # noqa: E402
+from slipmpc.models.normalisation import Normalisation  # noqa: E402
+from slipmpc.models.onnx_import import import_models  # noqa: E402
+from slipmpc.models.quantize import export_int8_rollout, int8_rollout_path  # noqa: E402
+from slipmpc.models.runtime import ModelFileError as ModelsFileError  # noqa: E402
+from slipmpc.models.runtime import load_session  # noqa: E402
+from slipmpc.models.windows import Windows  # noqa: E402
+
+
+def models(hidden: int = 24, clf_hidden: int = 20, residual: bool = False, seed: int = 0):
+    """Random ACTP + classifier with non-trivial normalisation (sizes differ on purpose)."""
+    torch.manual_seed(seed)
+    actp = ACTP(ACTPConfig(hidden=hidden, fc1_out=hidden + 4, residual=residual)).eval()
+    clf = SlipClassifier(ClassifierConfig(hidden=clf_hidden, fc_hidden=8)).eval()
+    rng = np.random.default_rng(seed)
+    norm = Normalisation(
+        tactile_center=rng.normal(0, 2, 48).tolist(),
+        tactile_scale=rng.uniform(0.5, 3, 48).tolist(),
+        twist_mean=rng.normal(0, 0.1, 6).tolist(),
+        twist_std=rng.uniform(0.05, 0.5, 6).tolist(),
+        feature_index=clf.feature_index.tolist(),
+        feature_mean=rng.normal(0, 1, 32).tolist(),
+        feature_std=rng.uniform(0.1, 2, 32).tolist(),
+    )
+    actp.set_normalisation(norm)
+    clf.set_normalisation(norm)
+    return actp, clf
+
+
+def rollout_inputs(actp: ACTP, state_batch: int, n: int, seed: int = 1) -> tuple:
+    g = torch.Generator().manual_seed(seed)
+    tc = torch.randn(state_batch, 10, 48, generator=g) * 3
+    rc = torch.randn(state_batch, 10, 6, generator=g) * 0.2
+    with torch.no_grad():
+        state = tuple(actp.encode(tc, rc))
+    return (*state, torch.randn(n, 10, 6, generator=g) * 0.2)
+
+
+def test_lstm_step_is_one_torch_lstm_step() -> None:
+    torch.manual_seed(0)
+    lstm = torch.nn.LSTM(7, 5, batch_first=True)
+    x, h, c = torch.randn(3, 7), torch.randn(3, 5), torch.randn(3, 5)
+    with torch.no_grad():
+        _, (h_want, c_want) = lstm(x[:, None], (h[None], c[None]))
+        h_got, c_got = LSTMStep(lstm)(x, h, c)
+    torch.testing.assert_close(h_got, h_want[0], rtol=0, atol=1e-6)
+    torch.testing.assert_close(c_got, c_want[0], rtol=0, atol=1e-6)
+    with pytest.raises(ValueError, match="single-layer"):
+        LSTMStep(torch.nn.LSTM(7, 5, num_layers=2))
+
+
+@pytest.mark.parametrize("residual", [False, True])
+@pytest.mark.parametrize("state_batch", [1, 5])
+def test_cell_rollout_equals_module_rollout(residual: bool, state_batch: int) -> None:
+    actp, clf = models(residual=residual)
+    args = rollout_inputs(actp, state_batch, 5)
+    with torch.no_grad():
+        want = _RolloutSlip(actp, clf)(*args)
+        got = CellRolloutSlip(actp, clf)(*args)
+    for g, w in zip(got, want, strict=True):
+        torch.testing.assert_close(g, w, rtol=0, atol=2e-5)
+
+
+@pytest.mark.parametrize("residual", [False, True])
+def test_import_rebuilds_the_exported_modules(tmp_path: Path, residual: bool) -> None:
+    actp, clf = models(residual=residual)
+    export_models(
+        actp, clf, tmp_path, suffix="_x", meta={"slip_threshold_recall90": "0.3"}, extras=False
+    )
+    actp2, clf2, meta = import_models(tmp_path, "_x")
+    assert actp2.config.to_dict() == actp.config.to_dict()
+    assert clf2.config.hidden == clf.config.hidden
+    assert meta["slip_threshold_recall90"] == "0.3"
+    for a, b in ((actp, actp2), (clf, clf2)):
+        sa, sb = a.state_dict(), b.state_dict()
+        assert sa.keys() == sb.keys()
+        for k in sa:
+            torch.testing.assert_close(sb[k], sa[k], rtol=0, atol=0, msg=k)
+
+
+def test_import_errors(tmp_path: Path) -> None:
+    with pytest.raises(ModelsFileError, match="does not exist"):
+        import_models(tmp_path)
+    actp, clf = models()
+    export_models(actp, clf, tmp_path, extras=False)
+    # A classifier graph where the forward model should be.
+    shutil.copy(tmp_path / "slip_classifier.onnx", tmp_path / "actp_bad.onnx")
+    shutil.copy(tmp_path / "slip_classifier.onnx", tmp_path / "slip_classifier_bad.onnx")
+    with pytest.raises(ModelsFileError, match="not an ACTP graph"):
+        import_models(tmp_path, "_bad")
+    (tmp_path / "actp_junk.onnx").write_bytes(b"not onnx")
+    with pytest.raises(ModelsFileError, match="not a readable ONNX file"):
+        import_models(tmp_path, "_junk")
+
+
+def synthetic_windows(n: int = 40, seed: int = 3) -> Windows:
+    rng = np.random.default_rng(seed)
+    f32 = np.float32
+    return Windows(
+        tactile_context=(rng.normal(size=(n, 10, 48)) * 3).astype(f32),
+        robot_context=(rng.normal(size=(n, 10, 6)) * 0.2).astype(f32),
+        actions=(rng.normal(size=(n, 10, 6)) * 0.2).astype(f32),
+        tactile_target=np.zeros((n, 10, 48), f32),
+        slip_target=rng.random((n, 10)) < 0.1,
+        slip_context=np.zeros((n, 10), bool),
+        trial_index=np.zeros(n, np.int64),
+        start=np.arange(n, dtype=np.int64),
+    )
+
+
+@pytest.fixture(scope="module")
+def int8_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Exported random models with the int8 rollout graph written by `slipmpc quantize`."""
+    out = tmp_path_factory.mktemp("int8")
+    actp, clf = models(hidden=48, clf_hidden=40)
+    export_models(actp, clf, out, meta={"slip_threshold_recall90": "0.5"})
+    assert cli_main(["quantize", "--models", str(out), "--json", str(out / "q.json")]) == 0
+    return out
+
+
+def test_quantize_writes_a_contract_graph_with_its_accuracy(int8_dir: Path) -> None:
+    path = int8_rollout_path(int8_dir)
+    sess = load_session(path, "actp_rollout_slip")  # the actp_rollout_slip I/O contract
+    meta = sess.get_modelmeta().custom_metadata_map
+    assert meta["precision"] == "int8"
+    assert meta["slip_threshold_recall90"] == "0.5"
+    ops = {n.op_type for n in onnx.load(str(path)).graph.node}
+    assert "MatMulInteger" in ops
+    assert "LSTM" not in ops
+    report = json.loads((int8_dir / "q.json").read_text())
+    assert report["cell_parity"] <= 1e-4
+    # int8 costs some accuracy, not much: probabilities within a few hundredths.
+    assert 0 < report["random_b64"]["max_abs"] < 0.05
+    assert not (int8_dir / "actp_rollout_slip_int8.onnx.partial").exists()
+
+
+def test_accuracy_report_on_windows(tmp_path: Path) -> None:
+    actp, clf = models(hidden=32, clf_hidden=32, seed=4)
+    report = export_int8_rollout(actp, clf, tmp_path, windows=synthetic_windows())
+    w = report["windows"]
+    assert w["n"] == 40
+    assert 0.0 <= w["decision_agreement"] <= 1.0
+    assert set(w["fp32"]) >= {"precision", "recall", "f1"}
+
+
+def test_int8_controller_agrees_with_fp32(int8_dir: Path) -> None:
+    rng = np.random.default_rng(0)
+    tactile = (rng.normal(size=(10, 48)) * 3).astype(np.float32)
+    robot = (rng.normal(size=(10, 6)) * 0.1).astype(np.float32)
+    reference = np.tile(np.array([0.2, 0.1, 0.0, 0.0, 0.0, 0.1], np.float32), (10, 1))
+    observed = reference[0].copy()
+    probs = {}
+    for precision in ("fp32", "int8"):
+        ctl = slipmpc.ProactiveController.from_pretrained(
+            int8_dir, precision=precision, threshold=1.0
+        )
+        r = ctl.step(tactile, robot, reference, observed)
+        assert not r.optimised  # threshold 1: the reference is checked and executed
+        probs[precision] = np.asarray(r.slip_prob)
+    assert "int8" in repr(ctl)
+    np.testing.assert_allclose(probs["int8"], probs["fp32"], atol=0.05)
+    assert not np.array_equal(probs["int8"], probs["fp32"])  # it did run the int8 graph
+    ctl = slipmpc.ProactiveController.from_pretrained(int8_dir, precision="int8", threshold=1e-6)
+    r = ctl.step(tactile, robot, reference, observed)
+    assert r.optimised
+    assert r.evaluations > 1
+
+
+def test_precision_errors(int8_dir: Path, tmp_path: Path) -> None:
+    with pytest.raises(ParameterError, match=r"valid precisions: \('fp32', 'int8'\)"):
+        slipmpc.ProactiveController.from_pretrained(int8_dir, precision="fp16")
+    for name in ("actp_encode.onnx", "actp_rollout_slip.onnx", "slip_classifier.onnx"):
+        shutil.copy(int8_dir / name, tmp_path / name)
+    with pytest.raises(ModelFileError, match="slipmpc quantize"):
+        slipmpc.ProactiveController.from_pretrained(tmp_path, precision="int8")
