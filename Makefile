@@ -54,9 +54,10 @@ BENCH_MODELS := target/bench-models
 $(BENCH_MODELS)/actp_encode.onnx: $(STAMP)
 	$(BIN)/python -c "from slipmpc.models.export import export_random; export_random('$(BENCH_MODELS)', hidden=200)"
 
+# The controller bench finds libonnxruntime through `python3 -c "import onnxruntime"`: the venv's.
 bench: $(STAMP) $(BENCH_MODELS)/actp_encode.onnx ## Criterion latency benches (cargo bench; shipped models, else random paper-size ones)
 	cargo bench --bench modulation
-	cargo bench --bench controller
+	PATH="$(abspath $(BIN)):$$PATH" cargo bench --bench controller
 
 bench-python: $(STAMP) ## Python benchmark: Rust step vs trust-constr and numpy CEM peers (JSON in target/)
 	$(BIN)/python benches/bench_controller.py --json target/bench_controller.json

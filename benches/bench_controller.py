@@ -19,7 +19,7 @@ as JSON. With ``--precision int8`` the Rust step and the split-graph CEM roll ca
 with the int8 graph; satisfaction is still judged by the float model.
 
     python benches/bench_controller.py [--models DIR] [--data test.h5] [--steps 40]
-        [--variant small] [--precision int8]
+        [--variant small] [--precision int8] [--samples 48 --elites 6]
 """
 
 from __future__ import annotations
@@ -261,10 +261,13 @@ def main() -> int:
         default=None,
         help="slip threshold (default: the controller's); set it low to force the full search",
     )
+    ap.add_argument("--samples", type=int, default=None, help="optimiser samples (default 64)")
+    ap.add_argument("--elites", type=int, default=None, help="optimiser elites (default 8)")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args()
     models = args.models or default_models_dir()
-    overrides = {} if args.threshold is None else {"threshold": args.threshold}
+    given = {"threshold": args.threshold, "samples": args.samples, "elites": args.elites}
+    overrides = {k: v for k, v in given.items() if v is not None}
     ctl = slipmpc.ProactiveController.from_pretrained(
         models, variant=args.variant, precision=args.precision, **overrides
     )

@@ -60,7 +60,7 @@ fn controller(
     suffix: &str,
     rollout: &str,
     threads: usize,
-    threshold: f64,
+    config: OptimiserConfig,
 ) -> Option<ProactiveController<SplitSlipModel>> {
     let env = load_runtime(&ort_library()?).ok()?;
     let model = SplitSlipModel::load(
@@ -71,10 +71,6 @@ fn controller(
         threads,
     )
     .ok()?;
-    let config = OptimiserConfig {
-        threshold,
-        ..OptimiserConfig::default()
-    };
     ProactiveController::new(model, &GaussianBasis::default(), config).ok()
 }
 
@@ -90,23 +86,54 @@ fn step(c: &mut Criterion) {
     let (tactile, robot, reference, observed) = inputs();
     let mut group = c.benchmark_group("step");
     group.sample_size(30);
+    // Threshold 1.0: nothing is predicted to slip, the reference runs (fast path).
+    // Threshold 1e-6: every plan is predicted to slip, so every iteration runs.
+    let defaults = OptimiserConfig::default();
+    let fast = OptimiserConfig {
+        threshold: 1.0,
+        ..defaults.clone()
+    };
+    let full = OptimiserConfig {
+        threshold: 1e-6,
+        ..defaults.clone()
+    };
+    // The real-time budget of the README: 48 samples, 6 elites (as good in closed loop).
+    let full_48 = OptimiserConfig {
+        samples: 48,
+        elites: 6,
+        ..full.clone()
+    };
     // Paper-size models (hidden 200) with the fp32 and the int8 rollout graph, and the small
     // variant (hidden 64), where they are shipped.
-    for (variant, suffix, precision) in [
-        ("paper", "", ""),
-        ("paper_int8", "", "_int8"),
-        ("small", "_small", ""),
-    ] {
+    let cases = [
+        ("paper", "", "", vec![("fast_path", &fast), ("full", &full)]),
+        (
+            "paper_int8",
+            "",
+            "_int8",
+            vec![
+                ("fast_path", &fast),
+                ("full", &full),
+                ("full_48_samples", &full_48),
+            ],
+        ),
+        (
+            "small",
+            "_small",
+            "",
+            vec![("fast_path", &fast), ("full", &full)],
+        ),
+    ];
+    for (variant, suffix, precision, configs) in cases {
         let rollout = format!("actp_rollout_slip{suffix}{precision}.onnx");
         if !dir.join(format!("actp_encode{suffix}.onnx")).is_file() || !dir.join(&rollout).is_file()
         {
             continue;
         }
         for threads in [1, 2] {
-            // Threshold 1.0: nothing is predicted to slip, the reference runs (fast path).
-            // Threshold 1e-6: every plan is predicted to slip, so every iteration runs.
-            for (label, threshold) in [("fast_path", 1.0), ("full", 1e-6)] {
-                let Some(mut ctl) = controller(&dir, suffix, &rollout, threads, threshold) else {
+            for &(label, config) in &configs {
+                let model = controller(&dir, suffix, &rollout, threads, config.clone());
+                let Some(mut ctl) = model else {
                     eprintln!(
                         "controller bench: could not load the {variant} models in {}",
                         dir.display()

@@ -195,3 +195,9 @@ def test_precision_errors(int8_dir: Path, tmp_path: Path) -> None:
         shutil.copy(int8_dir / name, tmp_path / name)
     with pytest.raises(ModelFileError, match="slipmpc quantize"):
         slipmpc.ProactiveController.from_pretrained(tmp_path, precision="int8")
+    contract = tmp_path / "contract"
+    contract.mkdir()
+    for name in ("actp.onnx", "slip_classifier.onnx"):
+        shutil.copy(int8_dir / name, contract / name)
+    with pytest.raises(ModelFileError, match=r"needs the split graphs \['actp_encode.onnx'"):
+        slipmpc.ProactiveController.from_pretrained(contract, precision="int8")

@@ -4,7 +4,7 @@ Runs the proactive controller with the tuned settings (``TRAJECTORY_CONFIG["proa
 several budgets (samples × iterations) with the paper-size models (fp32 and the int8 rollout
 graph) and the small models, beside open
 loop, on Table 1's conditions (test objects × TM-1/2/3 × trapezoid/cubic/quintic, seeds
-``0..repeats-1``; 81 trials per row at the default 3 repeats), and writes per row the mean
+``0..repeats-1``; 135 trials per row at the default 5 repeats), and writes per row the mean
 RTS, MOR and DRT, the share of trials with RTS = 0, and the controller time of the steps that
 optimised (p50/p99, ms) and of all steps (mean, ms).
 
@@ -30,19 +30,19 @@ from slipmpc.sim.trajectories import MOTIONS, PROFILES
 BUDGETS: dict[str, tuple[str, str, dict[str, int]]] = {
     "paper, 64 × 3 (default)": ("", "fp32", {}),
     "paper, 32 × 3": ("", "fp32", {"samples": 32, "elites": 6}),
-    "paper, 32 × 2": ("", "fp32", {"samples": 32, "iterations": 2, "elites": 6}),
     "paper, 16 × 3": ("", "fp32", {"samples": 16, "elites": 4}),
     "paper int8, 64 × 3": ("", "int8", {}),
+    "paper int8, 64 × 3, shrink 2": ("", "int8", {"shrink": 2.0}),
+    "paper int8, 48 × 3": ("", "int8", {"samples": 48, "elites": 6}),
     "paper int8, 32 × 3": ("", "int8", {"samples": 32, "elites": 6}),
     "small, 64 × 3": ("small", "fp32", {}),
-    "small, 32 × 2": ("small", "fp32", {"samples": 32, "iterations": 2, "elites": 6}),
 }
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", required=True)
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args()
     specs = [

@@ -148,8 +148,9 @@ class ProactiveController:
             threads: ONNX Runtime intra-op threads (1 leaves a core to the simulation).
             variant: ``""`` (paper-size models) or ``"small"`` (``*_small.onnx``).
             precision: ``"fp32"`` or ``"int8"``: candidates are rolled out by the int8 graph
-                ``actp_rollout_slip{_variant}_int8.onnx`` (2-3x faster; its accuracy cost is
-                in the model card); the context encoder stays fp32.
+                ``actp_rollout_slip{_variant}_int8.onnx`` (a full optimisation about 2x faster
+                with the paper-size models; its accuracy cost is in the model card); the
+                context encoder stays fp32.
             **config: optimiser settings, see :attr:`config` for the keys and defaults
                 (``samples``, ``iterations``, ``elites``, ``threshold``, ``lower``/``upper``
                 per-step twist change bounds, ``seed``, ...). ``threshold`` defaults to the
@@ -167,8 +168,9 @@ class ProactiveController:
         fused: Path | None = root / f"actp_slip{variant_suffix(variant)}.onnx"
         if precision == "int8":
             if mode != "split":
+                wanted = [n.format(suffix=variant_suffix(variant)) for n in SPLIT_FILES]
                 raise ModelFileError(
-                    f"precision 'int8' needs the split graphs {SPLIT_FILES} in {str(root)!r}"
+                    f"precision 'int8' needs the split graphs {wanted} in {str(root)!r}"
                 )
             # The fast path then checks the reference with encode + the int8 rollout at batch
             # 1, which is faster than the float fused graph.
