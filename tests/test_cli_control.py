@@ -138,8 +138,21 @@ def test_small_variant_runs_and_its_absence_is_a_clear_error(
     assert json.loads(out.read_text())["rts"] >= 0
 
 
+def test_int8_precision_runs_on_shipped_models_and_its_absence_is_a_clear_error(
+    models: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    argv = ["run", "--controller", "proactive", "--object", "Domino", *SHORT]
+    assert main([*argv, "--models-dir", str(models), "--precision", "int8"]) != 0
+    assert "slipmpc quantize" in capsys.readouterr().err
+    out = tmp_path / "int8.json"
+    assert main([*argv, "--precision", "int8", "--json", str(out)]) == 0  # shipped models
+    data = json.loads(out.read_text())
+    assert data["rts"] >= 0
+    assert data["config"]["models"][-1].endswith("actp_rollout_slip_int8.onnx")
+
+
 def test_console_help_and_delegated_help() -> None:
-    for sub in ("demo", "run", "experiment", "train", "export", "evaluate-models"):
+    for sub in ("demo", "run", "experiment", "train", "export", "evaluate-models", "quantize"):
         r = subprocess.run(
             [sys.executable, "-m", "slipmpc.cli", sub, "--help"],
             capture_output=True,

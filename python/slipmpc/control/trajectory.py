@@ -70,8 +70,9 @@ class TrajectoryModulationController:
         return Action(np.asarray(res.command, dtype=np.float64), None, info)
 
     def describe(self) -> dict[str, Any]:
-        """The optimiser settings, for result files."""
-        return {"grip_force": self.grip_force, **self.core.config}
+        """The optimiser settings and the model files in use, for result files."""
+        models = [p.name for p in self.core.models]
+        return {"grip_force": self.grip_force, "models": models, **self.core.config}
 
 
 __all__ = ["TrajectoryModulationController"]
