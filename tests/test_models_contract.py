@@ -13,13 +13,13 @@ onnx = pytest.importorskip("onnx")
 
 import torch  # noqa: E402
 
+from model_factories import random_normalisation  # noqa: E402
 from slipmpc import ShapeError  # noqa: E402
 from slipmpc.models import ModelFileError, export_random, load_session  # noqa: E402
 from slipmpc.models.actp import ACTP, ACTPConfig  # noqa: E402
 from slipmpc.models.checkpoint import load_model, save_model  # noqa: E402
 from slipmpc.models.classifier import SlipClassifier  # noqa: E402
 from slipmpc.models.export import PARITY_TOL, export_models, random_models  # noqa: E402
-from slipmpc.models.normalisation import Normalisation  # noqa: E402
 from slipmpc.models.runtime import CONTRACT, run  # noqa: E402
 
 HIDDEN = 16
@@ -100,16 +100,8 @@ def test_contract_shapes_and_dynamic_axes(random_dir: tuple[Path, dict]) -> None
 def test_parity_with_normalisation_and_broadcast_rollout(tmp_path: Path) -> None:
     """Non-trivial normalisation inside the graph; encode+rollout == full model."""
     actp, clf = random_models(hidden=HIDDEN, seed=1)
-    rng = np.random.default_rng(5)
-    norm = Normalisation(
-        tactile_center=rng.normal(0, 2, 48).tolist(),
-        tactile_scale=rng.uniform(0.5, 3, 48).tolist(),
-        twist_mean=rng.normal(0, 0.1, 6).tolist(),
-        twist_std=rng.uniform(0.05, 0.5, 6).tolist(),
-        feature_index=clf.feature_index.tolist(),
-        feature_mean=rng.normal(0, 1, 32).tolist(),
-        feature_std=rng.uniform(0.1, 2, 32).tolist(),
-    )
+    norm = random_normalisation(clf.feature_index.tolist(), seed=5)
+    rng = np.random.default_rng(6)
     actp.set_normalisation(norm)
     clf.set_normalisation(norm)
     report = export_models(actp, clf, tmp_path, suffix="_t")

@@ -15,13 +15,13 @@ onnx = pytest.importorskip("onnx")
 import torch  # noqa: E402
 
 import slipmpc  # noqa: E402
+from model_factories import random_normalisation  # noqa: E402
 from slipmpc import ModelFileError, ParameterError  # noqa: E402
 from slipmpc.cli import main as cli_main  # noqa: E402
 from slipmpc.models.actp import ACTP, ACTPConfig  # noqa: E402
 from slipmpc.models.cells import CellRolloutSlip, LSTMStep  # noqa: E402
 from slipmpc.models.classifier import ClassifierConfig, SlipClassifier  # noqa: E402
 from slipmpc.models.export import _RolloutSlip, export_models  # noqa: E402
-from slipmpc.models.normalisation import Normalisation  # noqa: E402
 from slipmpc.models.onnx_import import import_models  # noqa: E402
 from slipmpc.models.quantize import export_int8_rollout, int8_rollout_path  # noqa: E402
 from slipmpc.models.runtime import ModelFileError as ModelsFileError  # noqa: E402
@@ -34,16 +34,7 @@ def models(hidden: int = 24, clf_hidden: int = 20, residual: bool = False, seed:
     torch.manual_seed(seed)
     actp = ACTP(ACTPConfig(hidden=hidden, fc1_out=hidden + 4, residual=residual)).eval()
     clf = SlipClassifier(ClassifierConfig(hidden=clf_hidden, fc_hidden=8)).eval()
-    rng = np.random.default_rng(seed)
-    norm = Normalisation(
-        tactile_center=rng.normal(0, 2, 48).tolist(),
-        tactile_scale=rng.uniform(0.5, 3, 48).tolist(),
-        twist_mean=rng.normal(0, 0.1, 6).tolist(),
-        twist_std=rng.uniform(0.05, 0.5, 6).tolist(),
-        feature_index=clf.feature_index.tolist(),
-        feature_mean=rng.normal(0, 1, 32).tolist(),
-        feature_std=rng.uniform(0.1, 2, 32).tolist(),
-    )
+    norm = random_normalisation(clf.feature_index.tolist(), seed)
     actp.set_normalisation(norm)
     clf.set_normalisation(norm)
     return actp, clf
