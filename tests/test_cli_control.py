@@ -151,6 +151,17 @@ def test_int8_precision_runs_on_shipped_models_and_its_absence_is_a_clear_error(
     assert data["config"]["models"][-1].endswith("actp_rollout_slip_int8.onnx")
 
 
+def test_delegated_commands_report_bad_input_without_a_traceback(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["quantize", "--models", str(tmp_path / "nope")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("slipmpc quantize: error:")
+    assert "actp.onnx' does not exist" in err
+    assert main(["export", "--run", str(tmp_path / "nope")]) == 2
+    assert "slipmpc export: error:" in capsys.readouterr().err
+
+
 def test_console_help_and_delegated_help() -> None:
     for sub in ("demo", "run", "experiment", "train", "export", "evaluate-models", "quantize"):
         r = subprocess.run(

@@ -373,16 +373,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in DELEGATED:  # their own argparse parses the rest (incl. --help)
-        return _delegate(DELEGATED[argv[0]])(argparse.Namespace(rest=argv[1:]))
-    args = ap.parse_args(argv)
-    handler: Handler = args.handler
+        command = argv[0]
+        handler: Handler = _delegate(DELEGATED[command])
+        args = argparse.Namespace(rest=argv[1:])
+    else:
+        args = ap.parse_args(argv)
+        command, handler = args.command, args.handler
     try:
         return handler(args)
-    except ValueError as exc:  # input errors of the library (they list what is allowed)
-        print(f"slipmpc {args.command}: error: {exc}", file=sys.stderr)
-        return 2
-    except FileNotFoundError as exc:
-        print(f"slipmpc {args.command}: error: {exc}", file=sys.stderr)
+    except (ValueError, FileNotFoundError) as exc:  # input errors (they list what is allowed)
+        print(f"slipmpc {command}: error: {exc}", file=sys.stderr)
         return 2
 
 

@@ -19,17 +19,16 @@ from slipmpc import InputError
 from .actp import ACTP
 from .classifier import SlipClassifier
 
-# torch's gate blocks are (i, f, g, o); reordered to (i, f, o, g) so one sigmoid covers the
-# first three.
+# torch's gate blocks are (i, f, g, o); stored as (i, f, o, g), the sigmoid gates first.
 _GATE_ORDER = (0, 1, 3, 2)
 
 
 class LSTMStep(nn.Module):
     """One step of a single-layer ``nn.LSTM`` as a GEMM: ``(x [B, in], h, c [B, H]) → (h, c)``.
 
-    ``split`` (optional) names an input block ``[start, stop)`` of ``x`` whose part of the
-    gates the caller computes beforehand for all steps at once (:meth:`input_gates`); ``x``
-    then holds only the other columns.
+    ``pre`` (optional) names an input block ``[start, stop)`` whose share of the gates the
+    caller computes beforehand for all steps at once (:meth:`input_gates`) and passes as
+    ``pre_gates``; ``x`` then holds only the other input columns.
     """
 
     def __init__(self, lstm: nn.LSTM, pre: tuple[int, int] | None = None) -> None:

@@ -44,8 +44,10 @@ def _lstm_weights(graph: Any, inits: dict[str, np.ndarray]) -> dict[int, tuple[n
     """Input size → (W [4H, in], R [4H, H], B_ih [4H], B_hh [4H]) in torch gate order."""
     found: dict[int, tuple[np.ndarray, ...]] = {}
     for node in graph.node:
-        if node.op_type != "LSTM" or len(node.input) < 4 or node.input[1] not in inits:
+        if node.op_type != "LSTM" or len(node.input) < 4:
             continue
+        if not all(node.input[k] in inits for k in (1, 2, 3)):
+            continue  # weights computed in the graph, or no bias: not a graph we wrote
         w, r, b = (inits[node.input[k]][0] for k in (1, 2, 3))
         h = r.shape[1]
 
@@ -58,7 +60,9 @@ def _lstm_weights(graph: Any, inits: dict[str, np.ndarray]) -> dict[int, tuple[n
 
 def _fill(module: nn.Module, path: Path, inits: dict[str, np.ndarray], lstms: dict) -> None:
     """Copy initializers into ``module``'s parameters and buffers (by name, else by shape)."""
-    matmul = [v for k, v in inits.items() if k.startswith("onnx::MatMul")]
+    names = set(module.state_dict())
+    # Unnamed 2-D initializers: weights of Linear layers exported as MatMul (transposed).
+    matmul = [v for k, v in inits.items() if v.ndim == 2 and k not in names]
     state = {}
     for name, value in module.state_dict().items():
         layer, _, kind = name.rpartition(".")

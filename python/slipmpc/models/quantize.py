@@ -91,8 +91,9 @@ def export_int8_rollout(
     activations quantised per call).
 
     Returns:
-        ``{"file", "cell_parity", "random": {...}, "windows": {...}}``: per input set the max
-        and mean absolute slip-probability error against the float model, and on windows the
+        ``{"file", "cell_parity", "threshold", "random_b1", "random_b64", "windows"}``: per
+        input set the max and mean absolute slip-probability error against the float model
+        (``windows`` only when given), and on windows the
         agreement of the horizon-level slip decision at the calibrated threshold plus the
         precision/recall/F1 of both models against the labels.
 
@@ -129,7 +130,7 @@ def export_int8_rollout(
             str(Path(tmp) / "int8.onnx"),
             op_types_to_quantize=["MatMul", "Gemm"],
             weight_type=QuantType.QInt8,  # u8 weights have no fast int8 kernel (2x slower)
-            per_channel=True,  # a scale per output column: 4x less error, same speed
+            per_channel=True,  # a scale per output column: less error, same speed
         )
         model = onnx.load(str(Path(tmp) / "int8.onnx"))
     del model.metadata_props[:]
