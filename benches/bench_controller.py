@@ -14,8 +14,9 @@ Peers:
 
 Per method: latency percentiles (ms), the objective ‖ζ‖² of the returned plan, and how often
 the returned plan satisfies the constraints (predicted slip-free by the same model at the
-controller's threshold *and* inside the acceleration bounds). Results are printed and written
-as JSON. With ``--precision int8`` the Rust step and the split-graph CEM roll candidates out
+controller's threshold *and* inside the acceleration bounds). The methods take the cases in
+turn, case by case, so that drift in the host's speed falls on all of them alike. Results are
+printed and written as JSON. With ``--precision int8`` the Rust step and the split-graph CEM roll candidates out
 with the int8 graph; satisfaction is still judged by the float model.
 
     python benches/bench_controller.py [--models DIR] [--data test.h5] [--steps 40]
@@ -285,16 +286,15 @@ def main() -> int:
 
     rows: dict[str, tuple[list, list, list, list]] = {}
 
-    def record(name: str, fn, subset) -> None:
-        t, o, s, e = [], [], [], []
-        for tactile, robot, reference, observed in subset:
-            t0 = time.perf_counter()
-            plan, n, objective = fn(tactile, robot, reference, observed)
-            t.append((time.perf_counter() - t0) * 1e3)
-            o.append(objective)
-            s.append(satisfied(peers, cfg["threshold"], tactile, robot, plan, observed))
-            e.append(n)
-        rows[name] = (t, o, s, e)
+    def record(name: str, fn, case) -> None:
+        tactile, robot, reference, observed = case
+        t0 = time.perf_counter()
+        plan, n, objective = fn(tactile, robot, reference, observed)
+        t, o, s, e = rows.setdefault(name, ([], [], [], []))
+        t.append((time.perf_counter() - t0) * 1e3)
+        o.append(objective)
+        s.append(satisfied(peers, cfg["threshold"], tactile, robot, plan, observed))
+        e.append(n)
 
     outside: list[float] = []
 
@@ -313,14 +313,18 @@ def main() -> int:
 
         return run
 
-    record("rust_step", rust, data)
-    record("numpy_cem", with_fast_path(peers.cem), data)
-    record(
-        "numpy_cem_fused_graph",
-        with_fast_path(lambda *a: peers.cem(*a, split=False)),
-        data,
-    )
-    record("trust_constr", with_fast_path(peers.trust_constr), data[: args.peer_steps])
+    methods = [
+        ("rust_step", rust, len(data)),
+        ("numpy_cem", with_fast_path(peers.cem), len(data)),
+        ("numpy_cem_fused_graph", with_fast_path(lambda *a: peers.cem(*a, split=False)), len(data)),
+        ("trust_constr", with_fast_path(peers.trust_constr), args.peer_steps),
+    ]
+    # Case by case, every method in turn: the host's speed drifts by tens of per cent within
+    # minutes, and interleaving puts the same drift on every method.
+    for i, case in enumerate(data):
+        for name, fn, count in methods:
+            if i < count:
+                record(name, fn, case)
     for name, (t, o, s, e) in rows.items():
         results[name] = summary(t, o, s, e)
         # The steps that optimised (the others took the fast path): the full search's latency.
