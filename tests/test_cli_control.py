@@ -144,6 +144,10 @@ def test_int8_precision_runs_on_shipped_models_and_its_absence_is_a_clear_error(
     argv = ["run", "--controller", "proactive", "--object", "Domino", *SHORT]
     assert main([*argv, "--models-dir", str(models), "--precision", "int8"]) != 0
     assert "slipmpc quantize" in capsys.readouterr().err
+    from slipmpc.cli import PRECISION_CHOICES
+    from slipmpc.control.proactive import PRECISIONS
+
+    assert PRECISION_CHOICES == PRECISIONS  # the CLI's choices are the library's
     out = tmp_path / "int8.json"
     assert main([*argv, "--precision", "int8", "--json", str(out)]) == 0  # shipped models
     data = json.loads(out.read_text())

@@ -71,7 +71,7 @@ class TrajectoryModulationController:
 
     def describe(self) -> dict[str, Any]:
         """The optimiser settings and the model files in use, for result files."""
-        models = [p.name for p in self.core.models]
+        models = list(dict.fromkeys(p.name for p in self.core.models))  # reactive: one file
         return {"grip_force": self.grip_force, "models": models, **self.core.config}
 
 
