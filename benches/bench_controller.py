@@ -16,8 +16,8 @@ Per method: latency percentiles (ms), the objective ‖ζ‖² of the returned p
 the returned plan satisfies the constraints (predicted slip-free by the same model at the
 controller's threshold *and* inside the acceleration bounds). The methods take the cases in
 turn, case by case, so that drift in the host's speed falls on all of them alike. Results are
-printed and written as JSON. With ``--precision int8`` the Rust step and the split-graph CEM roll candidates out
-with the int8 graph; satisfaction is still judged by the float model.
+printed and written as JSON. With ``--precision int8`` the Rust step and the split-graph CEM
+roll candidates out with the int8 graph; satisfaction is still judged by the float model.
 
     python benches/bench_controller.py [--models DIR] [--data test.h5] [--steps 40]
         [--variant small] [--precision int8] [--samples 48 --elites 6]
