@@ -109,6 +109,13 @@ class Peers:
         """‖ζ‖², each coordinate squared and summed."""
         return float(np.sum((w.reshape(-1, 6).T @ self.phi) ** 2))
 
+    def encoded(self, tactile, robot) -> dict[str, np.ndarray]:
+        """The context encoded once (batch 1), as the rollout graph's state inputs."""
+        state = self.encode.run(
+            list(STATE), {"tactile_context": tactile[None], "robot_context": robot[None]}
+        )
+        return dict(zip(STATE, state, strict=True))
+
     def slip_fused(self, tactile, robot, plan: np.ndarray) -> np.ndarray:
         return self.fused.run(
             ["slip_prob"],
@@ -144,10 +151,7 @@ class Peers:
         self, tactile, robot, reference, observed, split: bool = True
     ) -> tuple[np.ndarray, int, float]:
         cfg = self.cfg
-        state = self.encode.run(
-            list(STATE), {"tactile_context": tactile[None], "robot_context": robot[None]}
-        )
-        feeds = dict(zip(STATE, state, strict=True))
+        feeds = self.encoded(tactile, robot)
 
         def slip(plans: np.ndarray) -> np.ndarray:
             if split:
@@ -191,10 +195,7 @@ class Peers:
         """The reference (projected) when it is predicted slip-free, as the paper executes."""
         plan = slipmpc.project_acceleration(reference, observed, self.lower, self.upper)
         if self.int8:
-            state = self.encode.run(
-                list(STATE), {"tactile_context": tactile[None], "robot_context": robot[None]}
-            )
-            feeds = dict(zip(STATE, state, strict=True)) | {"actions": plan[None]}
+            feeds = self.encoded(tactile, robot) | {"actions": plan[None]}
             p = self.rollout.run(["slip_prob"], feeds)[0][0]
         else:
             p = self.slip_fused(tactile, robot, plan)

@@ -27,17 +27,18 @@ from typing import Any
 import numpy as np
 import torch
 
+from slipmpc.control.proactive import THRESHOLD_KEY
+
 from .actp import ACTP
 from .cells import CellRolloutSlip
 from .classifier import SlipClassifier
 from .export import PARITY_TOL, _example_inputs, _export, _RolloutSlip, model_metadata
 from .metrics import prf
-from .runtime import STATE_NAMES, load_session
+from .runtime import STATE_NAMES, load_session, run_batched
 from .windows import Windows
 
 INT8_SUFFIX = "_int8"
 """Appended to the rollout graph's stem: ``actp_rollout_slip{suffix}_int8.onnx``."""
-THRESHOLD_KEY = "slip_threshold_recall90"
 
 
 def int8_rollout_path(out_dir: str | Path, suffix: str = "") -> Path:
@@ -66,14 +67,10 @@ def _feeds(actp: ACTP, windows: Windows | None, rng: np.random.Generator) -> lis
     return out
 
 
-def _run_batched(sess: Any, feeds: dict[str, np.ndarray], batch: int = 256) -> np.ndarray:
-    n = len(feeds["actions"])
-    return np.concatenate(
-        [
-            sess.run(["slip_prob"], {k: v[i : i + batch] for k, v in feeds.items()})[0]
-            for i in range(0, n, batch)
-        ]
-    )
+def _slip_prob(sess: Any, feeds: dict[str, np.ndarray]) -> np.ndarray:
+    # Batches of 256: the activations' int8 scale is per call, so the batch is part of the
+    # measurement (the model card's figures are for 256).
+    return run_batched(sess, feeds, batch=256)[1]
 
 
 def export_int8_rollout(
@@ -120,7 +117,7 @@ def export_int8_rollout(
         _export(CellRolloutSlip(actp, classifier), example, cell_path, "actp_rollout_slip", dyn, md)
         cell = load_session(cell_path, "actp_rollout_slip")
         parity = max(
-            float(np.max(np.abs(_run_batched(cell, f) - w)))
+            float(np.max(np.abs(_slip_prob(cell, f) - w)))
             for f, w in zip(feed_sets, want, strict=True)
         )
         if parity > PARITY_TOL:
@@ -147,7 +144,7 @@ def export_int8_rollout(
     threshold = float(md.get(THRESHOLD_KEY, 0.5))
     report: dict[str, Any] = {"file": str(out), "cell_parity": parity, "threshold": threshold}
     for name, f, w in zip(("random_b1", "random_b64", "windows"), feed_sets, want, strict=False):
-        got = _run_batched(int8, f)
+        got = _slip_prob(int8, f)
         err = np.abs(got - w)
         row: dict[str, Any] = {
             "n": len(w),
