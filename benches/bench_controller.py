@@ -14,12 +14,16 @@ Peers:
 
 Per method: latency percentiles (ms), the objective ‖ζ‖² of the returned plan, and how often
 the returned plan satisfies the constraints (predicted slip-free by the same model at the
-controller's threshold *and* inside the acceleration bounds). The methods take the cases in
-turn, case by case, so that drift in the host's speed falls on all of them alike. Results are
-printed and written as JSON. With ``--precision int8`` the Rust step and the split-graph CEM
-roll candidates out with the int8 graph; satisfaction is still judged by the float model.
+controller's threshold *and* inside the acceleration bounds). ``objective_paired`` compares the
+Rust step with each peer on the same cases: the objective where both plans satisfy the
+constraints, the mean predicted slip where neither does (there the feasibility-first ranking
+prefers less slip to a smaller bend, so an all-steps mean objective mixes the two). The methods
+take the cases in turn, case by case, so that drift in the host's speed falls on all of them
+alike. Results are printed and written as JSON. With ``--precision int8`` the Rust step and
+the split-graph CEM roll candidates out with the int8 graph; satisfaction is still judged by
+the float model.
 
-    python benches/bench_controller.py [--models DIR] [--data test.h5] [--steps 40]
+    python benches/bench_controller.py [--models DIR] [--data test.h5] [--steps 200]
         [--variant small] [--precision int8] [--samples 48 --elites 6]
 """
 
@@ -202,22 +206,51 @@ class Peers:
         return plan if np.all(p < self.cfg["threshold"]) else None
 
 
-def satisfied(peers: Peers, threshold: float, tactile, robot, plan, observed) -> bool:
+def judge(peers: Peers, threshold: float, tactile, robot, plan, observed) -> tuple[bool, float]:
+    """Whether ``plan`` satisfies the constraints, and its mean predicted slip (float model)."""
     p = peers.slip_fused(tactile, robot, plan)
     steps = np.diff(np.vstack([observed, plan]), axis=0)
     in_bounds = np.all(steps >= peers.lower - 1e-5) and np.all(steps <= peers.upper + 1e-5)
-    return bool(np.all(p < threshold) and in_bounds)
+    return bool(np.all(p < threshold) and in_bounds), float(p.mean())
 
 
-def summary(times: list[float], objectives: list[float], ok: list[bool], evals: list[int]) -> dict:
+def summary(
+    times: list[float], objectives: list[float], ok: list[bool], evals: list[int], slip: list[float]
+) -> dict:
     t = np.asarray(times)
     return {
         "p50_ms": float(np.percentile(t, 50)),
         "p90_ms": float(np.percentile(t, 90)),
         "p99_ms": float(np.percentile(t, 99)),
+        # Over all steps: where no plan satisfies the constraints, a method that bends more
+        # to predict less slip scores a larger objective; see objective_paired.
         "mean_objective": float(np.mean(objectives)),
         "constraints_satisfied": float(np.mean(ok)),
         "mean_evaluations": float(np.mean(evals)),
+        "mean_predicted_slip": float(np.mean(slip)),
+    }
+
+
+def paired(rows: dict[str, tuple[list, ...]], peer: str) -> dict[str, Any]:
+    """The Rust step against ``peer`` on the same cases that optimised (the fast path returns
+    the same plan for all): mean objective where both plans satisfy the constraints, mean
+    predicted slip where neither does."""
+    r, q = rows["rust_step"], rows[peer]
+    cases = [i for i in range(len(q[0])) if r[3][i] > 1 or q[3][i] > 1]
+    both = [i for i in cases if r[2][i] and q[2][i]]
+    neither = [i for i in cases if not r[2][i] and not q[2][i]]
+
+    def mean(xs: list[float], idx: list[int]) -> float | None:
+        return float(np.mean([xs[i] for i in idx])) if idx else None
+
+    return {
+        "steps_optimised": len(cases),
+        "steps_both_satisfied": len(both),
+        "objective_rust_step": mean(r[1], both),
+        f"objective_{peer}": mean(q[1], both),
+        "steps_neither_satisfied": len(neither),
+        "predicted_slip_rust_step": mean(r[4], neither),
+        f"predicted_slip_{peer}": mean(q[4], neither),
     }
 
 
@@ -254,8 +287,8 @@ def main() -> int:
         help="rollout graph of the Rust step and the split-graph CEM peer",
     )
     ap.add_argument("--data", type=Path, default=None, help="HDF5 data set for real contexts")
-    ap.add_argument("--steps", type=int, default=40)
-    ap.add_argument("--peer-steps", type=int, default=10, help="steps for the slow trust-constr")
+    ap.add_argument("--steps", type=int, default=200)
+    ap.add_argument("--peer-steps", type=int, default=20, help="steps for the slow trust-constr")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument(
         "--threshold",
@@ -274,7 +307,14 @@ def main() -> int:
         models, variant=args.variant, precision=args.precision, **overrides
     )
     cfg = ctl.config
-    peers = Peers(models, cfg, args.variant, args.precision)  # the Rust controller's graphs
+
+    # Every method and the judge get their own sessions (the Rust controller's graphs): a
+    # session shared with the judge would find its weights in cache after judging the
+    # previous method's plan, which made the peers' fast path look 1.5x faster.
+    def own_peers() -> Peers:
+        return Peers(models, cfg, args.variant, args.precision)
+
+    judge_peers, cem_peers, fused_peers, tc_peers = (own_peers() for _ in range(4))
     data = cases(args.data, args.steps, args.seed)
     results: dict[str, Any] = {
         "machine": machine(),
@@ -285,17 +325,21 @@ def main() -> int:
         "steps": args.steps,
     }
 
-    rows: dict[str, tuple[list, list, list, list]] = {}
+    # Per method, per case: time (ms), objective, satisfied, evaluations, mean predicted slip.
+    rows: dict[str, tuple[list, list, list, list, list]] = {}
 
     def record(name: str, fn, case) -> None:
         tactile, robot, reference, observed = case
         t0 = time.perf_counter()
         plan, n, objective = fn(tactile, robot, reference, observed)
-        t, o, s, e = rows.setdefault(name, ([], [], [], []))
-        t.append((time.perf_counter() - t0) * 1e3)
+        elapsed = (time.perf_counter() - t0) * 1e3
+        t, o, s, e, p = rows.setdefault(name, ([], [], [], [], []))
+        ok, slip = judge(judge_peers, cfg["threshold"], tactile, robot, plan, observed)
+        t.append(elapsed)
         o.append(objective)
-        s.append(satisfied(peers, cfg["threshold"], tactile, robot, plan, observed))
+        s.append(ok)
         e.append(n)
+        p.append(slip)
 
     outside: list[float] = []
 
@@ -304,7 +348,7 @@ def main() -> int:
         outside.append((r.elapsed_ms - r.inference_ms) / r.elapsed_ms)
         return r.plan, r.evaluations, r.rov
 
-    def with_fast_path(optimiser):
+    def with_fast_path(peers: Peers, optimiser):
         def run(tactile, robot, reference, observed):
             plan = peers.fast_path(tactile, robot, reference, observed)
             if plan is not None:
@@ -316,9 +360,13 @@ def main() -> int:
 
     methods = [
         ("rust_step", rust, len(data)),
-        ("numpy_cem", with_fast_path(peers.cem), len(data)),
-        ("numpy_cem_fused_graph", with_fast_path(lambda *a: peers.cem(*a, split=False)), len(data)),
-        ("trust_constr", with_fast_path(peers.trust_constr), args.peer_steps),
+        ("numpy_cem", with_fast_path(cem_peers, cem_peers.cem), len(data)),
+        (
+            "numpy_cem_fused_graph",
+            with_fast_path(fused_peers, lambda *a: fused_peers.cem(*a, split=False)),
+            len(data),
+        ),
+        ("trust_constr", with_fast_path(tc_peers, tc_peers.trust_constr), args.peer_steps),
     ]
     # Case by case, every method in turn: the host's speed drifts by tens of per cent within
     # minutes, and interleaving puts the same drift on every method.
@@ -326,13 +374,16 @@ def main() -> int:
         for name, fn, count in methods:
             if i < count:
                 record(name, fn, case)
-    for name, (t, o, s, e) in rows.items():
-        results[name] = summary(t, o, s, e)
-        # The steps that optimised (the others took the fast path): the full search's latency.
-        full = [i for i, n in enumerate(e) if n > 1]
-        if full:
-            pick = [[x[i] for i in full] for x in (t, o, s, e)]
-            results[name]["optimised_steps"] = summary(*pick)
+    for name, row in rows.items():
+        results[name] = summary(*row)
+        # The steps that optimised and those that took the fast path (one evaluation).
+        for key, steps in (
+            ("optimised_steps", [i for i, n in enumerate(row[3]) if n > 1]),
+            ("fast_path_steps", [i for i, n in enumerate(row[3]) if n == 1]),
+        ):
+            if steps:
+                results[name][key] = summary(*([x[i] for i in steps] for x in row))
+    results["objective_paired"] = {peer: paired(rows, peer) for peer in rows if peer != "rust_step"}
     results["rust_share_outside_inference_median"] = float(np.median(outside))
     results["optimised_share"] = float(np.mean([n > 1 for n in rows["rust_step"][3]]))
     r, c, tc = results["rust_step"], results["numpy_cem"], results["trust_constr"]

@@ -1,0 +1,91 @@
+"""The Python benchmarks run end to end at toy sizes and write what their docstrings promise.
+
+Not timed tests: the figures depend on the machine. What is checked is what must hold on any
+machine (percentiles in order, shares in [0, 1], the peers' evaluation budget equal to the
+Rust step's), so that a benchmark that no longer runs or measures the wrong thing fails here
+rather than in front of a reader.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+BENCHES = Path(__file__).resolve().parents[1] / "benches"
+
+
+def run_bench(script: str, *args: str, out: Path) -> dict:
+    r = subprocess.run(
+        [sys.executable, str(BENCHES / script), *args, str(out)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr
+    return json.loads(out.read_text())
+
+
+def test_bench_controller(tmp_path: Path) -> None:
+    d = run_bench(
+        "bench_controller.py",
+        "--steps",
+        "4",
+        "--peer-steps",
+        "2",
+        "--json",
+        out=tmp_path / "c.json",
+    )
+    methods = ("rust_step", "numpy_cem", "numpy_cem_fused_graph", "trust_constr")
+    for m in methods:
+        row = d[m]
+        assert 0 < row["p50_ms"] <= row["p90_ms"] <= row["p99_ms"], m
+        assert 0.0 <= row["constraints_satisfied"] <= 1.0
+        assert 0.0 <= row["mean_predicted_slip"] <= 1.0
+        assert row["mean_evaluations"] >= 1
+    # Same cases, same fast-path graph, same populations: the CEM peers spend exactly the
+    # Rust step's evaluation budget.
+    assert d["numpy_cem"]["mean_evaluations"] == d["rust_step"]["mean_evaluations"]
+    assert d["numpy_cem_fused_graph"]["mean_evaluations"] == d["rust_step"]["mean_evaluations"]
+    cfg = d["config"]
+    assert d["rust_step"]["mean_evaluations"] <= 1 + sum(
+        max(cfg["elites"], round(cfg["samples"] / cfg["shrink"] ** i))
+        for i in range(cfg["iterations"])
+    )
+    assert 0.0 <= d["rust_share_outside_inference_median"] < 1.0
+    assert set(d["objective_paired"]) == set(methods[1:])
+    for peer, p in d["objective_paired"].items():
+        assert p["steps_both_satisfied"] + p["steps_neither_satisfied"] <= p["steps_optimised"]
+        assert f"objective_{peer}" in p
+        assert f"predicted_slip_{peer}" in p
+    assert d["speedup_p50_vs_trust_constr"] > 0
+
+
+def test_bench_closed_loop(tmp_path: Path) -> None:
+    d = run_bench("bench_closed_loop.py", "--repeats", "1", "--out", out=tmp_path / "l.json")
+    for c in ("open-loop", "grip-force", "reactive-traj", "proactive"):
+        assert d[c]["trial_wall_s_median"] > 0
+        assert d[c]["step_ms_median"] <= d[c]["step_ms_p95"] <= d[c]["step_ms_max"]
+    assert d["open-loop"]["step_ms_max"] == 0.0  # it has nothing to compute
+    assert d["proactive"]["step_ms_median"] > 0
+    assert d["table1_projection"]["minutes_per_repeat_on_2_workers"] > 0
+
+
+def test_bench_sim(tmp_path: Path) -> None:
+    d = run_bench(
+        "bench_sim.py",
+        "--repeats",
+        "1",
+        "--trials",
+        "2",
+        "--workers",
+        "1",
+        "--out",
+        out=tmp_path / "s.json",
+    )
+    assert d["physics"]["contacts"] > 0  # the pads touch the object while it is held
+    assert d["physics"]["steps_per_s"] > 0
+    assert d["env_step"]["control_steps_per_s"] > 0
+    assert d["collect"]["trials"] == 2
+    assert d["collect"]["trials_per_s"] > 0
