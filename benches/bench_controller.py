@@ -369,9 +369,12 @@ def main() -> int:
         ("trust_constr", with_fast_path(tc_peers, tc_peers.trust_constr), args.peer_steps),
     ]
     # Case by case, every method in turn: the host's speed drifts by tens of per cent within
-    # minutes, and interleaving puts the same drift on every method.
+    # minutes, and interleaving puts the same drift on every method. The order rotates from
+    # case to case: a step that follows another method's batched rollouts finds its weights
+    # evicted from cache (paper-size fast path 2.3 -> 3.3 ms), so no method always goes first.
     for i, case in enumerate(data):
-        for name, fn, count in methods:
+        k = i % len(methods)
+        for name, fn, count in methods[k:] + methods[:k]:
             if i < count:
                 record(name, fn, case)
     for name, row in rows.items():
