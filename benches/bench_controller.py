@@ -24,7 +24,7 @@ the split-graph CEM roll candidates out with the int8 graph; satisfaction is sti
 the float model.
 
     python benches/bench_controller.py [--models DIR] [--data test.h5] [--steps 200]
-        [--variant small] [--precision int8] [--samples 48 --elites 6]
+        [--variant small] [--precision int8] [--samples 48 --elites 6] [--json F] [--plot F]
 """
 
 from __future__ import annotations
@@ -298,7 +298,8 @@ def main() -> int:
     )
     ap.add_argument("--samples", type=int, default=None, help="optimiser samples (default 64)")
     ap.add_argument("--elites", type=int, default=None, help="optimiser elites (default 8)")
-    ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--json", type=Path, default=None, help="write the results here")
+    ap.add_argument("--plot", type=Path, default=None, help="write a latency/satisfaction PNG")
     args = ap.parse_args()
     models = args.models or default_models_dir()
     given = {"threshold": args.threshold, "samples": args.samples, "elites": args.elites}
@@ -389,17 +390,81 @@ def main() -> int:
     results["objective_paired"] = {peer: paired(rows, peer) for peer in rows if peer != "rust_step"}
     results["rust_share_outside_inference_median"] = float(np.median(outside))
     results["optimised_share"] = float(np.mean([n > 1 for n in rows["rust_step"][3]]))
-    r, c, tc = results["rust_step"], results["numpy_cem"], results["trust_constr"]
-    results["speedup_p50_vs_numpy_cem"] = c["p50_ms"] / r["p50_ms"]
-    results["speedup_p50_vs_numpy_cem_fused_graph"] = (
-        results["numpy_cem_fused_graph"]["p50_ms"] / r["p50_ms"]
-    )
-    results["speedup_p50_vs_trust_constr"] = tc["p50_ms"] / r["p50_ms"]
-    print(json.dumps(results, indent=1))
+    # Ratios of the optimised steps' p50 (over all steps the p50 falls among fast-path steps
+    # or optimised ones depending on the share that optimised, and says little).
+    rust_full = results["rust_step"].get("optimised_steps")
+    for peer in rows:
+        peer_full = results[peer].get("optimised_steps")
+        if peer != "rust_step" and rust_full and peer_full:
+            results[f"speedup_optimised_p50_vs_{peer}"] = peer_full["p50_ms"] / rust_full["p50_ms"]
+    for name, (t, o, s, e, p) in rows.items():
+        results[name]["cases"] = {
+            "ms": t,
+            "evaluations": e,
+            "satisfied": s,
+            "objective": o,
+            "predicted_slip": p,
+        }
+    summary_only = {
+        k: ({kk: vv for kk, vv in v.items() if kk != "cases"} if isinstance(v, dict) else v)
+        for k, v in results.items()
+    }
+    print(json.dumps(summary_only, indent=1))
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(results, indent=1))
+    if args.plot:
+        plot(results, args.plot)
     return 0
+
+
+def plot(results: dict[str, Any], path: Path) -> None:
+    """Latency CDF of the optimised steps per method, and how often each satisfied the
+    constraints; the targets and the 50 ms control period drawn in."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    labels = {
+        "rust_step": "Rust step",
+        "numpy_cem": "numpy CEM, same graphs",
+        "numpy_cem_fused_graph": "numpy CEM, fused fp32 graph",
+        "trust_constr": "trust-constr (public code)",
+    }
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4), width_ratios=(2.2, 1))
+    for name, label in labels.items():
+        c = results[name]["cases"]
+        ms = np.sort([t for t, n in zip(c["ms"], c["evaluations"], strict=True) if n > 1])
+        if ms.size:
+            ax.step(ms, np.arange(1, ms.size + 1) / ms.size, where="post", label=label)
+    for x, text in ((10, "p50 target"), (20, "p99 target"), (50, "control period")):
+        ax.axvline(x, color="grey", lw=0.8, ls="--")
+        ax.text(x, 0.5, f" {text}", rotation=90, va="center", fontsize=8, color="grey")
+    ax.set(xscale="log", xlabel="optimised step (ms, one thread)", ylabel="fraction of steps")
+    ax.set_ylim(0, 1.02)
+    ticks = [t for t in (2, 5, 10, 20, 50, 100, 200, 500, 1000) if t <= ax.get_xlim()[1]]
+    ax.set_xticks(ticks, [str(t) for t in ticks])
+    ax.legend(loc="lower right", fontsize=8)
+    names = list(labels)
+    bx.barh(
+        [labels[n] for n in names],
+        [100 * results[n]["constraints_satisfied"] for n in names],
+        color=[f"C{i}" for i in range(len(names))],
+    )
+    bx.invert_yaxis()
+    bx.set(xlabel="plans slip-free and inside the bounds (%)", xlim=(0, 100))
+    bx.tick_params(axis="y", labelsize=8)
+    cfg = results["config"]
+    fig.suptitle(
+        f"{results['variant']} models, {results['precision']}, {cfg['samples']} samples × "
+        f"{cfg['iterations']} iterations; {results['machine']['cpu']}",
+        fontsize=10,
+    )
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 if __name__ == "__main__":

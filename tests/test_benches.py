@@ -34,9 +34,12 @@ def test_bench_controller(tmp_path: Path) -> None:
         "4",
         "--peer-steps",
         "2",
+        "--plot",
+        str(tmp_path / "c.png"),
         "--json",
         out=tmp_path / "c.json",
     )
+    assert (tmp_path / "c.png").stat().st_size > 10_000
     methods = ("rust_step", "numpy_cem", "numpy_cem_fused_graph", "trust_constr")
     for m in methods:
         row = d[m]
@@ -59,7 +62,9 @@ def test_bench_controller(tmp_path: Path) -> None:
         assert p["steps_both_satisfied"] + p["steps_neither_satisfied"] <= p["steps_optimised"]
         assert f"objective_{peer}" in p
         assert f"predicted_slip_{peer}" in p
-    assert d["speedup_p50_vs_trust_constr"] > 0
+    for peer in methods[1:]:
+        assert d[f"speedup_optimised_p50_vs_{peer}"] > 0
+    assert len(d["rust_step"]["cases"]["ms"]) == 4
 
 
 def test_bench_closed_loop(tmp_path: Path) -> None:
