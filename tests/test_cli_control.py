@@ -121,6 +121,23 @@ def test_missing_models_directory_is_a_clear_error(
     assert "does not exist" in capsys.readouterr().err
 
 
+def test_experiment_with_missing_models_fails_fast_in_parallel(tmp_path: Path) -> None:
+    # The workers fail while setting up; the command must say why and stop (a process pool
+    # that restarts failing workers used to hang here forever). A subprocess with a timeout,
+    # so that a regression fails instead of hanging the suite.
+    argv = ["experiment", "table2", "--out", str(tmp_path / "out"), "--workers", "2"]
+    r = subprocess.run(
+        [sys.executable, "-m", "slipmpc.cli", *argv, "--models-dir", str(tmp_path / "nope")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 2
+    last = r.stderr.strip().splitlines()[-1]
+    assert last.startswith("slipmpc experiment: error:")
+    assert "does not exist" in last
+
+
 def test_small_variant_runs_and_its_absence_is_a_clear_error(
     models: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

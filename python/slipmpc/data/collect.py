@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import json
 import math
-import multiprocessing as mp
 import os
 import shutil
 import time
@@ -47,6 +46,7 @@ from slipmpc.data.dataset import (
     slip_statistics,
     trial_name,
 )
+from slipmpc.process_pool import imap_unordered
 from slipmpc.sim.env import SLIP_THRESHOLD_DEG, EnvConfig, SlipEnv
 from slipmpc.sim.objects import ObjectSpec
 from slipmpc.sim.trajectories import random_smooth_motion, random_trapezoid_motion
@@ -352,10 +352,16 @@ def collect(
                     _work(p)
                     bar.update()
             else:
-                ctx = mp.get_context("fork")
-                with ctx.Pool(workers, initializer=_init_worker, initargs=(cfg, parts)) as pool:
-                    for _ in pool.imap_unordered(_work, pending, chunksize=1):
-                        bar.update()
+                for _ in imap_unordered(
+                    _work,
+                    pending,
+                    workers,
+                    _init_worker,
+                    (cfg, parts),
+                    context="fork",
+                    check_setup=lambda: SlipEnv(cfg),
+                ):
+                    bar.update()
         finally:
             bar.close()
 

@@ -8,7 +8,6 @@ ONNX Runtime thread each) and returns one :class:`TrialResult` per job in job or
 from __future__ import annotations
 
 import json
-import multiprocessing as mp
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -19,6 +18,7 @@ from tqdm import tqdm
 from slipmpc.control.baselines import SlipDetector
 from slipmpc.control.factory import ControllerSettings, make_controller
 from slipmpc.control.interface import Controller
+from slipmpc.process_pool import imap_unordered
 from slipmpc.sim.env import SlipEnv
 
 from .runner import TrialLog, TrialSpec, run_trial
@@ -132,11 +132,18 @@ def run_jobs(
                 out[i] = _run((i, job))[1]
                 bar.update()
         else:
-            ctx = mp.get_context("spawn")
-            with ctx.Pool(n, initializer=_init, initargs=(base,)) as pool:
-                for i, res in pool.imap_unordered(_run, list(enumerate(jobs))):
-                    out[i] = res
-                    bar.update()
+            # spawn, not fork: the parent may hold ONNX Runtime sessions and threads.
+            for i, res in imap_unordered(
+                _run,
+                list(enumerate(jobs)),
+                n,
+                _init,
+                (base,),
+                context="spawn",
+                check_setup=lambda: _Worker(base),
+            ):
+                out[i] = res
+                bar.update()
     finally:
         bar.close()
     return [r for r in out if r is not None]
