@@ -25,6 +25,7 @@ the float model.
 
     python benches/bench_controller.py [--models DIR] [--data test.h5] [--steps 200]
         [--variant small] [--precision int8] [--samples 48 --elites 6] [--json F] [--plot F]
+        [--threshold 0.22 --judge-threshold 0.23]
 """
 
 from __future__ import annotations
@@ -130,7 +131,9 @@ class Peers:
             },
         )[0][0]
 
-    def trust_constr(self, tactile, robot, reference, observed) -> tuple[np.ndarray, int, float]:
+    def trust_constr(
+        self, tactile, robot, reference, observed
+    ) -> tuple[np.ndarray, int, float, None]:
         evaluations = 0
 
         def f(w: np.ndarray) -> float:
@@ -149,11 +152,12 @@ class Peers:
             w0 = self.rng.normal(scale=0.01, size=18)
             res = minimize(f, w0, method="trust-constr", options={"maxiter": 20})
         w = res.x.reshape(3, 6)
-        return slipmpc.modulate(reference, w, self.basis), evaluations, self.objective(w)
+        # No feasibility notion of its own (a penalty): None.
+        return slipmpc.modulate(reference, w, self.basis), evaluations, self.objective(w), None
 
     def cem(
         self, tactile, robot, reference, observed, split: bool = True
-    ) -> tuple[np.ndarray, int, float]:
+    ) -> tuple[np.ndarray, int, float, bool]:
         cfg = self.cfg
         feeds = self.encoded(tactile, robot)
 
@@ -193,7 +197,7 @@ class Peers:
             std = np.maximum(
                 0.1 * std + 0.9 * elites.std(axis=0), 0.05 * np.asarray(cfg["initial_std"])
             )
-        return best, evaluations, self.objective(best_w)
+        return best, evaluations, self.objective(best_w), best_key[0] == 0
 
     def fast_path(self, tactile, robot, reference, observed) -> np.ndarray | None:
         """The reference (projected) when it is predicted slip-free, as the paper executes."""
@@ -215,9 +219,15 @@ def judge(peers: Peers, threshold: float, tactile, robot, plan, observed) -> tup
 
 
 def summary(
-    times: list[float], objectives: list[float], ok: list[bool], evals: list[int], slip: list[float]
+    times: list[float],
+    objectives: list[float],
+    ok: list[bool],
+    evals: list[int],
+    slip: list[float],
+    own: list[bool | None],
 ) -> dict:
     t = np.asarray(times)
+    known = [(f, k) for f, k in zip(own, ok, strict=True) if f is not None]
     return {
         "p50_ms": float(np.percentile(t, 50)),
         "p90_ms": float(np.percentile(t, 90)),
@@ -228,6 +238,10 @@ def summary(
         "constraints_satisfied": float(np.mean(ok)),
         "mean_evaluations": float(np.mean(evals)),
         "mean_predicted_slip": float(np.mean(slip)),
+        # Slip-free by the model the method searched with (the int8 graph with --precision
+        # int8), and of those, how many the float model that judges does not call slip-free.
+        "feasible_by_search_model": sum(f for f, _ in known) if known else None,
+        "of_which_rejected_by_judge": sum(f and not k for f, k in known) if known else None,
     }
 
 
@@ -296,6 +310,12 @@ def main() -> int:
         default=None,
         help="slip threshold (default: the controller's); set it low to force the full search",
     )
+    ap.add_argument(
+        "--judge-threshold",
+        type=float,
+        default=None,
+        help="threshold the float model judges plans at (default: the search's)",
+    )
     ap.add_argument("--samples", type=int, default=None, help="optimiser samples (default 64)")
     ap.add_argument("--elites", type=int, default=None, help="optimiser elites (default 8)")
     ap.add_argument("--json", type=Path, default=None, help="write the results here")
@@ -316,6 +336,7 @@ def main() -> int:
         return Peers(models, cfg, args.variant, args.precision)
 
     judge_peers, cem_peers, fused_peers, tc_peers = (own_peers() for _ in range(4))
+    judge_threshold = cfg["threshold"] if args.judge_threshold is None else args.judge_threshold
     data = cases(args.data, args.steps, args.seed)
     results: dict[str, Any] = {
         "machine": machine(),
@@ -323,39 +344,43 @@ def main() -> int:
         "variant": args.variant or "paper",
         "precision": args.precision,
         "config": cfg,
+        "judge_threshold": judge_threshold,
         "steps": args.steps,
     }
 
-    # Per method, per case: time (ms), objective, satisfied, evaluations, mean predicted slip.
-    rows: dict[str, tuple[list, list, list, list, list]] = {}
+    # Per method, per case: time (ms), objective, satisfied, evaluations, mean predicted slip,
+    # and whether the plan was slip-free by the model the method searched with (None: no
+    # such notion).
+    rows: dict[str, tuple[list, list, list, list, list, list]] = {}
 
     def record(name: str, fn, case) -> None:
         tactile, robot, reference, observed = case
         t0 = time.perf_counter()
-        plan, n, objective = fn(tactile, robot, reference, observed)
+        plan, n, objective, own = fn(tactile, robot, reference, observed)
         elapsed = (time.perf_counter() - t0) * 1e3
-        t, o, s, e, p = rows.setdefault(name, ([], [], [], [], []))
-        ok, slip = judge(judge_peers, cfg["threshold"], tactile, robot, plan, observed)
+        t, o, s, e, p, f = rows.setdefault(name, ([], [], [], [], [], []))
+        ok, slip = judge(judge_peers, judge_threshold, tactile, robot, plan, observed)
         t.append(elapsed)
         o.append(objective)
         s.append(ok)
         e.append(n)
         p.append(slip)
+        f.append(own)
 
     outside: list[float] = []
 
     def rust(tactile, robot, reference, observed):
         r = ctl.step(tactile, robot, reference, observed)
         outside.append((r.elapsed_ms - r.inference_ms) / r.elapsed_ms)
-        return r.plan, r.evaluations, r.rov
+        return r.plan, r.evaluations, r.rov, r.feasible
 
     def with_fast_path(peers: Peers, optimiser):
         def run(tactile, robot, reference, observed):
             plan = peers.fast_path(tactile, robot, reference, observed)
             if plan is not None:
-                return plan, 1, 0.0
-            plan, n, objective = optimiser(tactile, robot, reference, observed)
-            return plan, n + 1, objective
+                return plan, 1, 0.0, True
+            plan, n, objective, feasible = optimiser(tactile, robot, reference, observed)
+            return plan, n + 1, objective, feasible
 
         return run
 
@@ -397,13 +422,14 @@ def main() -> int:
         peer_full = results[peer].get("optimised_steps")
         if peer != "rust_step" and rust_full and peer_full:
             results[f"speedup_optimised_p50_vs_{peer}"] = peer_full["p50_ms"] / rust_full["p50_ms"]
-    for name, (t, o, s, e, p) in rows.items():
+    for name, (t, o, s, e, p, f) in rows.items():
         results[name]["cases"] = {
             "ms": t,
             "evaluations": e,
             "satisfied": s,
             "objective": o,
             "predicted_slip": p,
+            "feasible_by_search_model": f,
         }
     summary_only = {
         k: ({kk: vv for kk, vv in v.items() if kk != "cases"} if isinstance(v, dict) else v)

@@ -47,6 +47,10 @@ def test_bench_controller(tmp_path: Path) -> None:
         assert 0.0 <= row["constraints_satisfied"] <= 1.0
         assert 0.0 <= row["mean_predicted_slip"] <= 1.0
         assert row["mean_evaluations"] >= 1
+        if m == "trust_constr":  # a penalty method: no feasibility of its own
+            assert row["feasible_by_search_model"] is None
+        else:
+            assert 0 <= row["of_which_rejected_by_judge"] <= row["feasible_by_search_model"] <= 4
     # Same cases, same fast-path graph, same populations: the CEM peers spend exactly the
     # Rust step's evaluation budget.
     assert d["numpy_cem"]["mean_evaluations"] == d["rust_step"]["mean_evaluations"]

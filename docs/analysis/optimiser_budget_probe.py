@@ -34,6 +34,18 @@ BUDGETS: dict[str, tuple[str, str, dict[str, int]]] = {
     "paper int8, 64 × 3": ("", "int8", {}),
     "paper int8, 64 × 3, shrink 2": ("", "int8", {"shrink": 2.0}),
     "paper int8, 48 × 3": ("", "int8", {"samples": 48, "elites": 6}),
+    # A safety margin for int8's error (its plans sit on the feasibility boundary, where the
+    # float model disagrees more often): search at a lower threshold than the calibrated 0.23.
+    "paper int8, 48 × 3, threshold 0.22": (
+        "",
+        "int8",
+        {"samples": 48, "elites": 6, "threshold": 0.22},
+    ),
+    "paper int8, 48 × 3, threshold 0.21": (
+        "",
+        "int8",
+        {"samples": 48, "elites": 6, "threshold": 0.21},
+    ),
     "paper int8, 32 × 3": ("", "int8", {"samples": 32, "elites": 6}),
     "small, 64 × 3": ("small", "fp32", {}),
 }
