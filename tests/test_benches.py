@@ -98,3 +98,23 @@ def test_bench_sim(tmp_path: Path) -> None:
     assert d["env_step"]["control_steps_per_s"] > 0
     assert d["collect"]["trials"] == 2
     assert d["collect"]["trials_per_s"] > 0
+
+
+def test_bench_gemm_precision(tmp_path: Path) -> None:
+    d = run_bench(
+        "bench_gemm_precision.py",
+        "--m",
+        "4",
+        "--layers",
+        "2",
+        "--repeats",
+        "2",
+        "--json",
+        out=tmp_path / "g.json",
+    )
+    assert d["shape"]["matmuls"] == 4
+    for name in ("fp32", "fp16", "bf16", "int8"):
+        row = d[name]
+        # Either measured or reported as unsupported with the runtime's reason.
+        assert ("median_ms" in row and row["median_ms"] > 0) or row["unsupported"]
+    assert d["fp32"]["speedup_vs_fp32"] == 1.0

@@ -7,7 +7,7 @@ import pickle
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
@@ -29,12 +29,17 @@ def np_to_spherical(x: np.ndarray) -> np.ndarray:
     out = np.zeros_like(x, dtype=np.float64)
     for base in (0, 3):
         v = x[..., base : base + 3].astype(np.float64)
-        # hypot, not norm: squares of tiny components underflow.
-        rho = np.hypot(np.hypot(v[..., 0], v[..., 1]), v[..., 2])
-        safe = np.where(rho > 0, rho, 1.0)
+        # Divided by the largest component first: squares of tiny components underflow, and
+        # subnormal ones (|v| < 2.2e-308) carry too few digits for z/ρ to give the direction
+        # (hypothesis found (5e-324, 5e-324, 5e-324), whose φ came out 60° instead of 54.7°).
+        scale = np.max(np.abs(v), axis=-1)
+        u = v / np.where(scale > 0, scale, 1.0)[..., None]
+        norm = np.sqrt(np.sum(u**2, axis=-1))
+        rho = scale * norm
+        safe = np.where(norm > 0, norm, 1.0)
         out[..., base] = rho
         out[..., base + 1] = np.where(rho > 0, np.arctan2(v[..., 1], v[..., 0]), 0.0)
-        out[..., base + 2] = np.where(rho > 0, np.arccos(np.clip(v[..., 2] / safe, -1, 1)), 0.0)
+        out[..., base + 2] = np.where(rho > 0, np.arccos(np.clip(u[..., 2] / safe, -1, 1)), 0.0)
     return out
 
 
@@ -161,6 +166,7 @@ def test_basis_rejects_bad_parameters(args: tuple[int, int, float], name: str) -
 
 @settings(max_examples=50)
 @given(twists((10, 6)), hnp.arrays(np.float64, (3, 6), elements=st.floats(-0.5, 0.5)))
+@example(np.full((10, 6), 5e-324), np.full((3, 6), 0.5))  # subnormal reference twists
 def test_modulate_matches_numpy(reference: np.ndarray, weights: np.ndarray) -> None:
     b = GaussianBasis()
     out = slipmpc.modulate(reference, weights, b)
