@@ -90,6 +90,8 @@ fn session_builder(env: &Environment, threads: usize) -> ort::Result<SessionBuil
 pub struct OnnxModel {
     session: Session,
     path: PathBuf,
+    /// `path` for error messages, formatted once (not on every call).
+    name: String,
 }
 
 impl OnnxModel {
@@ -157,6 +159,7 @@ impl OnnxModel {
         Ok(Self {
             session,
             path: path.to_path_buf(),
+            name: path.display().to_string(),
         })
     }
 
@@ -201,7 +204,7 @@ impl OnnxModel {
                 .map_err(|e| runtime_error("wrapping an input tensor", &e))?;
             values.push(ort::session::SessionInputValue::from(tensor));
         }
-        let path = self.path.display().to_string();
+        let path = &self.name;
         let result = self
             .session
             .run(values.as_slice())
@@ -216,7 +219,7 @@ impl OnnxModel {
                 .map_err(|e| runtime_error(&format!("reading output {name}"), &e))?;
             if data.len() != out.len() {
                 return Err(SlipMpcError::Model {
-                    path,
+                    path: path.clone(),
                     reason: format!(
                         "output {name} has shape {shape:?} ({} values), expected {} values",
                         data.len(),
