@@ -4,8 +4,11 @@ with messages listing the valid choices."""
 from __future__ import annotations
 
 import json
+import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -136,6 +139,34 @@ def test_experiment_with_missing_models_fails_fast_in_parallel(tmp_path: Path) -
     last = r.stderr.strip().splitlines()[-1]
     assert last.startswith("slipmpc experiment: error:")
     assert "does not exist" in last
+
+
+def test_ctrl_c_stops_a_parallel_experiment_at_once(tmp_path: Path) -> None:
+    # Ctrl-C reaches the whole process group; the queued trials must not run before exit
+    # (they did: an executor shut down without waiting ran every queued task at exit).
+    argv = ["experiment", "table2", "--out", str(tmp_path / "out"), "--workers", "2"]
+
+    def own_group_with_default_sigint() -> None:
+        signal.signal(signal.SIGINT, signal.SIG_DFL)  # background shells ignore it
+        os.setpgrp()
+
+    p = subprocess.Popen(
+        [sys.executable, "-m", "slipmpc.cli", *argv],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=own_group_with_default_sigint,
+    )
+    time.sleep(5)  # trials are running (table2 takes ~35 s)
+    os.killpg(p.pid, signal.SIGINT)
+    t0 = time.monotonic()
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130
+    assert err.strip().splitlines()[-1] == "slipmpc experiment: interrupted"
+    # A behaviour check with a wide margin, not a speed target: the remaining ~100 trials
+    # would take ~30 s; the two running ones take ~1 s.
+    assert time.monotonic() - t0 < 15
+    assert not (tmp_path / "out" / "table2.json").exists()
 
 
 def test_small_variant_runs_and_its_absence_is_a_clear_error(

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import os
+import time
+from pathlib import Path
 
 import pytest
 
-from slipmpc.process_pool import WorkerDiedError, imap_unordered
+from slipmpc.process_pool import WorkerDiedError, run_unordered
 
 _OFFSET = 0
 
@@ -27,17 +29,18 @@ def _add(x: int) -> int:
 
 
 def _run(items: list[int], offset: int, check: bool = False) -> list[int]:
-    return sorted(
-        imap_unordered(
-            _add,
-            items,
-            2,
-            _setup,
-            (offset,),
-            context="fork",
-            check_setup=(lambda: _setup(offset)) if check else None,
-        )
+    out: list[int] = []
+    run_unordered(
+        _add,
+        items,
+        2,
+        _setup,
+        (offset,),
+        out.append,
+        context="fork",
+        check_setup=(lambda: _setup(offset)) if check else None,
     )
+    return sorted(out)
 
 
 def test_results_of_every_item_with_the_workers_set_up() -> None:
@@ -62,3 +65,20 @@ def test_a_killed_worker_is_reported_not_waited_for() -> None:
 def test_a_failing_task_raises_its_error() -> None:
     with pytest.raises(KeyError, match="thirteen"):
         _run([1, -13, 2], 0)
+
+
+def _mark(path: Path) -> Path:
+    time.sleep(0.02)
+    path.touch()
+    return path
+
+
+def test_a_failing_consumer_cancels_the_rest(tmp_path: Path) -> None:
+    def stop(_: Path) -> None:
+        raise RuntimeError("consumer gave up")
+
+    items = [tmp_path / f"{i}" for i in range(200)]
+    with pytest.raises(RuntimeError, match="consumer gave up"):
+        run_unordered(_mark, items, 2, _setup, (0,), stop, context="fork")
+    # The two running and the few already queued finish; the other ~190 never start.
+    assert len(list(tmp_path.iterdir())) < 20

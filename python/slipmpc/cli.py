@@ -384,6 +384,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ValueError, FileNotFoundError) as exc:  # input errors (they list what is allowed)
         print(f"slipmpc {command}: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # Ctrl-C: the workers are stopped; say so instead of a traceback
+        print(f"\nslipmpc {command}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -2,7 +2,7 @@
 
 ``multiprocessing.Pool`` restarts a worker whose initializer raises (a missing model file, a
 bad configuration), forever, and loses the task of a worker that is killed (out of memory),
-so ``imap_unordered`` never returns. :func:`imap_unordered` here runs on
+so its ``imap_unordered`` never returns. :func:`run_unordered` here runs on
 :class:`concurrent.futures.ProcessPoolExecutor`, which reports both as a broken pool; it then
 lets the caller re-run the set-up in this process (so that its own error, which names what is
 wrong, reaches the user) before raising.
@@ -11,7 +11,7 @@ wrong, reaches the user) before raising.
 from __future__ import annotations
 
 import multiprocessing as mp
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any, TypeVar
@@ -24,21 +24,26 @@ class WorkerDiedError(RuntimeError):
     """A worker process ended without finishing its task (killed, crashed)."""
 
 
-def imap_unordered(
+def run_unordered(
     fn: Callable[[T], R],
     items: Iterable[T],
     workers: int,
     initializer: Callable[..., None],
-    initargs: tuple[Any, ...] = (),
+    initargs: tuple[Any, ...],
+    on_result: Callable[[R], None],
+    *,
     context: str = "spawn",
     check_setup: Callable[[], object] | None = None,
-) -> Iterator[R]:
-    """Yield ``fn(item)`` for every item as the ``workers`` processes finish them.
+) -> None:
+    """Run ``fn(item)`` for every item in ``workers`` processes; ``on_result`` gets each
+    result here, in the order they finish.
 
-    Each worker runs ``initializer(*initargs)`` once. If ``fn`` raises, or the consumer stops
-    (Ctrl-C, an error), the tasks not yet started are cancelled before the error propagates.
-    If a worker dies, ``check_setup()`` runs here first (it should do what the initializer
-    does and raise its error); then :class:`WorkerDiedError` is raised.
+    Each worker runs ``initializer(*initargs)`` once. If ``fn`` or ``on_result`` raises, or
+    Ctrl-C arrives, the tasks not yet started are cancelled before the error propagates (a
+    callback, not a generator: a generator abandoned by its consumer is only closed when it is
+    collected, and at interpreter exit the executor would first run every queued task). If a
+    worker dies, ``check_setup()`` runs here first (it should do what the initializer does and
+    raise its error); then :class:`WorkerDiedError` is raised.
     """
     ctx = mp.get_context(context)
     try:
@@ -48,9 +53,11 @@ def imap_unordered(
             futures = [pool.submit(fn, item) for item in items]
             try:
                 for future in as_completed(futures):
-                    yield future.result()
+                    on_result(future.result())
             except BaseException:
-                pool.shutdown(wait=False, cancel_futures=True)
+                # Wait, here: with wait=False the executor can be collected before its manager
+                # thread sees the cancel flag, and it then runs every queued task at exit.
+                pool.shutdown(wait=True, cancel_futures=True)
                 raise
     except BrokenProcessPool as exc:
         if check_setup is not None:
@@ -61,4 +68,4 @@ def imap_unordered(
         ) from exc
 
 
-__all__ = ["WorkerDiedError", "imap_unordered"]
+__all__ = ["WorkerDiedError", "run_unordered"]

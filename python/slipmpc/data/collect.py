@@ -46,7 +46,7 @@ from slipmpc.data.dataset import (
     slip_statistics,
     trial_name,
 )
-from slipmpc.process_pool import imap_unordered
+from slipmpc.process_pool import run_unordered
 from slipmpc.sim.env import SLIP_THRESHOLD_DEG, EnvConfig, SlipEnv
 from slipmpc.sim.objects import ObjectSpec
 from slipmpc.sim.trajectories import random_smooth_motion, random_trapezoid_motion
@@ -352,16 +352,16 @@ def collect(
                     _work(p)
                     bar.update()
             else:
-                for _ in imap_unordered(
+                run_unordered(
                     _work,
                     pending,
                     workers,
                     _init_worker,
                     (cfg, parts),
+                    lambda _: bar.update(),
                     context="fork",
                     check_setup=lambda: SlipEnv(cfg),
-                ):
-                    bar.update()
+                )
         finally:
             bar.close()
 

@@ -18,7 +18,7 @@ from tqdm import tqdm
 from slipmpc.control.baselines import SlipDetector
 from slipmpc.control.factory import ControllerSettings, make_controller
 from slipmpc.control.interface import Controller
-from slipmpc.process_pool import imap_unordered
+from slipmpc.process_pool import run_unordered
 from slipmpc.sim.env import SlipEnv
 
 from .runner import TrialLog, TrialSpec, run_trial
@@ -133,17 +133,21 @@ def run_jobs(
                 bar.update()
         else:
             # spawn, not fork: the parent may hold ONNX Runtime sessions and threads.
-            for i, res in imap_unordered(
+
+            def done(item: tuple[int, TrialResult]) -> None:
+                out[item[0]] = item[1]
+                bar.update()
+
+            run_unordered(
                 _run,
                 list(enumerate(jobs)),
                 n,
                 _init,
                 (base,),
+                done,
                 context="spawn",
                 check_setup=lambda: _Worker(base),
-            ):
-                out[i] = res
-                bar.update()
+            )
     finally:
         bar.close()
     return [r for r in out if r is not None]
