@@ -132,7 +132,6 @@ def run_jobs(
                 out[i] = _run((i, job))[1]
                 bar.update()
         else:
-            # spawn, not fork: the parent may hold ONNX Runtime sessions and threads.
 
             def done(item: tuple[int, TrialResult]) -> None:
                 out[item[0]] = item[1]
@@ -145,7 +144,7 @@ def run_jobs(
                 _init,
                 (base,),
                 done,
-                context="spawn",
+                context="spawn",  # not fork: the parent may hold ONNX Runtime threads
                 check_setup=lambda: _Worker(base),
             )
     finally:
