@@ -45,7 +45,7 @@ from scipy.optimize import minimize
 
 import slipmpc
 from slipmpc.control import default_models_dir
-from slipmpc.control.proactive import variant_suffix
+from slipmpc.control.proactive import INT8_ROLLOUT_FILE, SPLIT_FILES, variant_suffix
 
 STATE = ("lstm1_h", "lstm1_c", "lstm2_h", "lstm2_c", "last_tactile", "robot_state")
 
@@ -100,8 +100,8 @@ class Peers:
         self.encode = session(models / f"actp_encode{suffix}.onnx")
         # The candidates go through the rollout graph the Rust controller uses; so does the
         # fast-path check with int8 (encode + rollout at batch 1), as in the Rust controller.
-        tail = "_int8" if precision == "int8" else ""
-        self.rollout = session(models / f"actp_rollout_slip{suffix}{tail}.onnx")
+        rollout = INT8_ROLLOUT_FILE if precision == "int8" else SPLIT_FILES[1]
+        self.rollout = session(models / rollout.format(suffix=suffix))
         self.int8 = precision == "int8"
         self.basis = slipmpc.GaussianBasis(config["n_basis"], config["horizon"], config["width"])
         self.phi = self.basis.matrix

@@ -17,9 +17,11 @@ CONTRACT_FILES = ("actp{suffix}.onnx", "slip_classifier{suffix}.onnx")
 """The DESIGN.md §4 contract graphs (used when the split graphs are absent)."""
 VARIANTS = ("", "small")
 """Model variants: ``""`` the paper-size models, ``"small"`` the ``*_small.onnx`` ones."""
+INT8_ROLLOUT_FILE = "actp_rollout_slip{suffix}_int8.onnx"
+"""The int8 rollout + classifier graph, written by ``slipmpc quantize``."""
 PRECISIONS = ("fp32", "int8")
 """Rollout graph precisions: ``fp32`` (``actp_rollout_slip{suffix}.onnx``) or ``int8``
-(``actp_rollout_slip{suffix}_int8.onnx``, written by ``slipmpc quantize``)."""
+(:data:`INT8_ROLLOUT_FILE`)."""
 
 
 def variant_suffix(variant: str) -> str:
@@ -31,7 +33,7 @@ def variant_suffix(variant: str) -> str:
 
 def int8_rollout(root: Path, variant: str = "") -> Path:
     """The int8 rollout graph of ``variant`` in ``root``; ModelFileError if it is absent."""
-    path = root / f"actp_rollout_slip{variant_suffix(variant)}_int8.onnx"
+    path = root / INT8_ROLLOUT_FILE.format(suffix=variant_suffix(variant))
     if not path.is_file():
         present = sorted(p.name for p in root.glob("*.onnx")) if root.is_dir() else []
         raise ModelFileError(
@@ -266,6 +268,7 @@ class ReactiveTrajectoryController(ProactiveController):
 
 
 __all__ = [
+    "INT8_ROLLOUT_FILE",
     "PRECISIONS",
     "ProactiveController",
     "ReactiveTrajectoryController",

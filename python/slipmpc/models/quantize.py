@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from slipmpc.control.proactive import THRESHOLD_KEY
+from slipmpc.control.proactive import INT8_ROLLOUT_FILE, THRESHOLD_KEY
 
 from .actp import ACTP
 from .cells import CellRolloutSlip
@@ -37,12 +37,9 @@ from .metrics import prf
 from .runtime import STATE_NAMES, load_session, run_batched
 from .windows import Windows
 
-INT8_SUFFIX = "_int8"
-"""Appended to the rollout graph's stem: ``actp_rollout_slip{suffix}_int8.onnx``."""
-
 
 def int8_rollout_path(out_dir: str | Path, suffix: str = "") -> Path:
-    return Path(out_dir) / f"actp_rollout_slip{suffix}{INT8_SUFFIX}.onnx"
+    return Path(out_dir) / INT8_ROLLOUT_FILE.format(suffix=suffix)
 
 
 def _feeds(actp: ACTP, windows: Windows | None, rng: np.random.Generator) -> list[dict]:
