@@ -5,10 +5,15 @@ several budgets (samples × iterations) with the paper-size models (fp32 and the
 graph) and the small models, beside open
 loop, on Table 1's conditions (test objects × TM-1/2/3 × trapezoid/cubic/quintic, seeds
 ``0..repeats-1``; 135 trials per row at the default 5 repeats), and writes per row the mean
-RTS, MOR and DRT, the share of trials with RTS = 0, and the controller time of the steps that
-optimised (p50/p99, ms) and of all steps (mean, ms).
+RTS, MOR and DRT, the share of trials with RTS = 0, the controller time of the steps that
+optimised (p50/p99, ms) and of all steps (mean, ms), the per-trial RTS, and the mean RTS
+difference to the default row on the same trials with a paired bootstrap 95 % interval (most
+trials have RTS 0, so a few trials move a row's mean: the interval says which differences are
+real).
 
     python docs/analysis/optimiser_budget_probe.py --out docs/results/tuning/budget_probe.json
+    python docs/analysis/optimiser_budget_probe.py --repeats 15 --row "paper int8, 48 × 2" \
+        --out docs/results/tuning/budget_probe_r15.json       # a few rows, tighter intervals
 """
 
 from __future__ import annotations
@@ -46,9 +51,37 @@ BUDGETS: dict[str, tuple[str, str, dict[str, int]]] = {
         "int8",
         {"samples": 48, "elites": 6, "threshold": 0.21},
     ),
+    "paper int8, 40 × 3": ("", "int8", {"samples": 40, "elites": 5}),
+    "paper int8, 48 × 2": ("", "int8", {"samples": 48, "elites": 6, "iterations": 2}),
     "paper int8, 32 × 3": ("", "int8", {"samples": 32, "elites": 6}),
     "small, 64 × 3": ("small", "fp32", {}),
 }
+
+
+def _rts_by_trial(results: list, tag: str) -> dict[str, int]:
+    """RTS of each trial of ``tag``, keyed by its condition and seed (results come unordered)."""
+    out = {}
+    for r in results:
+        if r.job.tag == tag:
+            s = r.job.spec
+            out[f"{s.object}/{s.motion}/{s.profile}/{s.seed}"] = int(r.metrics["rts"])
+    return out
+
+
+def _paired_rts_diff(
+    rts: dict[str, int], base: dict[str, int], draws: int = 10_000
+) -> dict[str, float]:
+    """Mean RTS difference to ``base`` over the same trials, with a paired bootstrap 95 % CI
+    (resampling conditions, so the trial-to-trial spread the two rows share cancels)."""
+    keys = sorted(rts.keys() & base.keys())
+    d = np.array([rts[k] - base[k] for k in keys], float)
+    idx = np.random.default_rng(0).integers(0, d.size, (draws, d.size))
+    lo, hi = np.percentile(d[idx].mean(axis=1), [2.5, 97.5])
+    return {
+        "rts_diff_vs_default": float(d.mean()),
+        "rts_diff_ci95_lo": float(lo),
+        "rts_diff_ci95_hi": float(hi),
+    }
 
 
 def main() -> None:
@@ -56,7 +89,15 @@ def main() -> None:
     ap.add_argument("--out", required=True)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument(
+        "--row",
+        action="append",
+        choices=list(BUDGETS)[1:],
+        help="run only these rows (repeatable; the default row and open loop always run) [all]",
+    )
     args = ap.parse_args()
+    default = next(iter(BUDGETS))
+    tags = [default, *(args.row or list(BUDGETS)[1:])]
     specs = [
         TrialSpec(o, m, p, seed=r)
         for o in TEST_OBJECTS
@@ -65,7 +106,8 @@ def main() -> None:
         for r in range(args.repeats)
     ]
     jobs = [Job("open-loop", s, tag="open loop") for s in specs]
-    for tag, (variant, precision, cfg) in BUDGETS.items():
+    for tag in tags:
+        variant, precision, cfg = BUDGETS[tag]
         ov = json.dumps({"variant": variant, "precision": precision, "trajectory": cfg})
         jobs += [Job("proactive", s, ov, tag=tag, keep_series=True) for s in specs]
     t0 = time.perf_counter()
@@ -75,7 +117,8 @@ def main() -> None:
         "repeats": args.repeats,
         "wall_s": time.perf_counter() - t0,
     }
-    for tag in ["open loop", *BUDGETS]:
+    per_trial = {tag: _rts_by_trial(results, tag) for tag in ["open loop", *tags]}
+    for tag in ["open loop", *tags]:
         rows = [r for r in results if r.job.tag == tag]
         m = [r.metrics for r in rows]
         row: dict[str, float] = {k: float(np.mean([x[k] for x in m])) for k in ("rts", "mor_deg")}
@@ -93,9 +136,21 @@ def main() -> None:
             if opt.size:
                 row["optimised_step_ms_p50"] = float(np.percentile(opt, 50))
                 row["optimised_step_ms_p99"] = float(np.percentile(opt, 99))
+            # How often a step that follows an optimised step optimises too: the share of
+            # batch-1 reference checks a controller could skip by guessing "still infeasible".
+            after = [np.asarray(s["optimised"], bool) for s in series]
+            pairs = np.concatenate([a[1:][a[:-1]] for a in after])
+            if pairs.size:
+                row["optimised_after_optimised"] = float(pairs.mean())
+        if tag != default:
+            row.update(_paired_rts_diff(per_trial[tag], per_trial[default]))
         row["trials"] = len(rows)
+        row["rts_per_trial"] = [per_trial[tag][k] for k in sorted(per_trial[tag])]
         out[tag] = row
-        print(f"{tag:26s} " + " ".join(f"{k} {v:.2f}" for k, v in row.items()))
+        print(
+            f"{tag:26s} "
+            + " ".join(f"{k} {v:.2f}" for k, v in row.items() if not isinstance(v, list))
+        )
     with open(args.out, "w") as f:
         json.dump(out, f, indent=1)
 
