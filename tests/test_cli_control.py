@@ -3,6 +3,7 @@ with messages listing the valid choices."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -167,6 +168,51 @@ def test_ctrl_c_stops_a_parallel_experiment_at_once(tmp_path: Path) -> None:
     # would take ~30 s; the two running ones take ~1 s.
     assert time.monotonic() - t0 < 15
     assert not (tmp_path / "out" / "table2.json").exists()
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().split(")")[-1].split()
+        except OSError:
+            continue  # ended while we looked
+        if int(fields[1]) == pid and fields[0] != "Z":
+            out.append(int(stat.parent.name))
+    return out
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_sigterm_stops_a_parallel_experiment_and_its_workers(tmp_path: Path) -> None:
+    # `kill <pid>` (a job scheduler, a supervisor) reaches the parent only; without a handler
+    # it died at once and left its workers running the queued trials, orphaned.
+    argv = ["experiment", "table2", "--out", str(tmp_path / "out"), "--workers", "2"]
+    p = subprocess.Popen(
+        [sys.executable, "-m", "slipmpc.cli", *argv],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(5)  # trials are running (table2 takes ~35 s)
+    children = _children(p.pid)
+    assert len(children) >= 2, "the workers did not start"
+    try:
+        p.terminate()
+        t0 = time.monotonic()
+        _, err = p.communicate(timeout=60)
+        assert p.returncode == 143
+        assert err.strip().splitlines()[-1] == "slipmpc experiment: terminated"
+        assert time.monotonic() - t0 < 15  # behaviour, wide margin: the queue would take ~30 s
+        deadline = time.monotonic() + 10
+        while any(Path(f"/proc/{c}").exists() for c in children) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not [c for c in children if Path(f"/proc/{c}").exists()], "orphaned workers"
+        assert not (tmp_path / "out" / "table2.json").exists()
+    finally:  # a regression must not leave orphans running on the test machine
+        for c in children:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(c, signal.SIGKILL)
+        p.kill()
 
 
 def test_small_variant_runs_and_its_absence_is_a_clear_error(

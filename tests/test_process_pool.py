@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
+import signal
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -82,3 +86,53 @@ def test_a_failing_consumer_cancels_the_rest(tmp_path: Path) -> None:
         run_unordered(_mark, items, 2, _setup, (0,), stop, context="fork")
     # The two running and the few already queued finish; the other ~190 never start.
     assert len(list(tmp_path.iterdir())) < 20
+
+
+_ORPHAN_SCRIPT = """
+import os, sys, time
+from slipmpc.process_pool import run_unordered
+
+def nap(path):
+    open(path + "." + str(os.getpid()), "w").close()
+    time.sleep(120)
+
+def nothing():
+    pass
+
+if __name__ == "__main__":
+    run_unordered(nap, [sys.argv[1]] * 4, 2, nothing, (), print, context="spawn")
+"""
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(")")[-1].split()[0] != "Z"  # a zombie has ended
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+def test_workers_end_when_their_parent_is_killed(tmp_path: Path) -> None:
+    script = tmp_path / "orphans.py"
+    script.write_text(_ORPHAN_SCRIPT)
+    mark = tmp_path / "started"
+    p = subprocess.Popen([sys.executable, str(script), str(mark)])
+    workers: list[int] = []
+    try:
+        deadline = time.monotonic() + 60
+        while len(list(tmp_path.glob("started.*"))) < 2 and time.monotonic() < deadline:
+            time.sleep(0.1)
+        workers = [int(f.suffix[1:]) for f in tmp_path.glob("started.*")]
+        assert len(workers) == 2, "the workers did not start"
+        p.kill()  # SIGKILL: the parent gets no chance to stop them
+        p.wait(timeout=10)
+        deadline = time.monotonic() + 10
+        while any(map(_alive, workers)) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not any(map(_alive, workers)), "workers outlived their killed parent"
+    finally:  # a regression must not leave orphans running on the test machine
+        for w in workers:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(w, signal.SIGKILL)
+        p.kill()

@@ -1,8 +1,9 @@
 """Command line interface: ``slipmpc <command> …`` (also ``python -m slipmpc.cli``).
 
 Each subcommand is one ``_cmd_*`` function registered in :func:`build_parser`; add new
-ones the same way. Errors in the arguments are reported on stderr with exit status 2,
-an interrupted run with status 130.
+ones the same way. Errors in the arguments are reported on stderr with exit status 2, a run
+interrupted by Ctrl-C with status 130; SIGTERM (``kill``, a job scheduler) stops a run the
+same way, workers included, with status 143.
 """
 
 from __future__ import annotations
@@ -11,8 +12,11 @@ import argparse
 import json
 import math
 import os
+import signal
 import sys
-from collections.abc import Callable, Sequence
+import threading
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 
 Handler = Callable[[argparse.Namespace], int]
@@ -22,6 +26,31 @@ VARIANT_CHOICES = ("paper", "small")
 """``--variant`` values (``paper`` is the default variant ``""`` of the model files)."""
 PRECISION_CHOICES = ("fp32", "int8")
 """``--precision`` values (``slipmpc.control.proactive.PRECISIONS``)."""
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the program is, so that it stops as on Ctrl-C: queued work
+    cancelled, workers stopped, finished work kept."""
+
+
+def _interrupt_status(exc: KeyboardInterrupt) -> int:
+    return 128 + (signal.SIGTERM if isinstance(exc, Terminated) else signal.SIGINT)
+
+
+@contextmanager
+def _sigterm_raises() -> Iterator[None]:
+    if threading.current_thread() is not threading.main_thread():
+        yield  # only the main thread can take signals
+        return
+
+    def raise_terminated(signum: int, frame: object) -> None:
+        raise Terminated
+
+    previous = signal.signal(signal.SIGTERM, raise_terminated)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _cmd_collect(args: argparse.Namespace) -> int:
@@ -39,13 +68,13 @@ def _cmd_collect(args: argparse.Namespace) -> int:
             workers=args.workers,
             progress=not args.quiet,
         )
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         print(
             f"\ninterrupted: finished trials are kept in {args.out}.parts; rerun the same "
             "command to resume",
             file=sys.stderr,
         )
-        return 130
+        return _interrupt_status(exc)
     print(
         f"{res.path}: {res.n_trials} trials ({res.n_new} new) in {res.wall_time:.1f} s",
         file=sys.stderr,
@@ -380,13 +409,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = ap.parse_args(argv)
         command, handler = args.command, args.handler
     try:
-        return handler(args)
+        with _sigterm_raises():
+            return handler(args)
     except (ValueError, FileNotFoundError) as exc:  # input errors (they list what is allowed)
         print(f"slipmpc {command}: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:  # Ctrl-C: the workers are stopped; say so instead of a traceback
-        print(f"\nslipmpc {command}: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:  # the workers are stopped; say so instead of a traceback
+        what = "terminated" if isinstance(exc, Terminated) else "interrupted"
+        print(f"\nslipmpc {command}: {what}", file=sys.stderr)
+        return _interrupt_status(exc)
 
 
 if __name__ == "__main__":

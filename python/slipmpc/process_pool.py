@@ -5,12 +5,18 @@ bad configuration), forever, and loses the task of a worker that is killed (out 
 so its ``imap_unordered`` never returns. :func:`run_unordered` here runs on
 :class:`concurrent.futures.ProcessPoolExecutor`, which reports both as a broken pool; it then
 lets the caller re-run the set-up in this process (so that its own error, which names what is
-wrong, reaches the user) before raising.
+wrong, reaches the user) before raising. Workers end with the process that started them, even
+when it is killed without a chance to stop them (``kill -9``, the OOM killer): orphans would
+otherwise keep a core busy on queued trials nobody collects.
 """
 
 from __future__ import annotations
 
+import ctypes
 import multiprocessing as mp
+import os
+import signal
+import sys
 from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
@@ -22,6 +28,25 @@ R = TypeVar("R")
 
 class WorkerDiedError(RuntimeError):
     """A worker process ended without finishing its task (killed, crashed)."""
+
+
+_PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+
+
+def _die_with_parent(parent: int) -> None:
+    """Ask Linux to SIGTERM this process when its parent ends (a no-op elsewhere)."""
+    if not sys.platform.startswith("linux"):
+        return
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0) != 0:
+        return  # not fatal: the worker then only outlives a parent killed by SIGKILL
+    if os.getppid() != parent:  # the parent ended before the request was in place
+        os._exit(1)
+
+
+def _worker_init(parent: int, initializer: Callable[..., None], initargs: tuple[Any, ...]) -> None:
+    _die_with_parent(parent)
+    initializer(*initargs)
 
 
 def run_unordered(
@@ -48,7 +73,10 @@ def run_unordered(
     ctx = mp.get_context(context)
     try:
         with ProcessPoolExecutor(
-            workers, mp_context=ctx, initializer=initializer, initargs=initargs
+            workers,
+            mp_context=ctx,
+            initializer=_worker_init,
+            initargs=(os.getpid(), initializer, initargs),
         ) as pool:
             futures = [pool.submit(fn, item) for item in items]
             try:
