@@ -6,10 +6,10 @@ graph) and the small models, beside open
 loop, on Table 1's conditions (test objects × TM-1/2/3 × trapezoid/cubic/quintic, seeds
 ``0..repeats-1``; 135 trials per row at the default 5 repeats), and writes per row the mean
 RTS, MOR and DRT, the share of trials with RTS = 0, the controller time of the steps that
-optimised (p50/p99, ms) and of all steps (mean, ms), the per-trial RTS, and the mean RTS
-difference to the default row on the same trials with a paired bootstrap 95 % interval (most
-trials have RTS 0, so a few trials move a row's mean: the interval says which differences are
-real).
+optimised and of those that took the fast path (p50/p99, ms) and of all steps (mean, ms), the
+per-trial RTS, and the mean RTS difference to the default row on the same trials with a
+paired bootstrap 95 % interval (most trials have RTS 0, so a few trials move a row's mean:
+the interval says which differences are real).
 
     python docs/analysis/optimiser_budget_probe.py --out docs/results/tuning/budget_probe.json
     python docs/analysis/optimiser_budget_probe.py --repeats 15 --row "paper int8, 48 × 2" \
@@ -136,6 +136,12 @@ def main() -> None:
             if opt.size:
                 row["optimised_step_ms_p50"] = float(np.percentile(opt, 50))
                 row["optimised_step_ms_p99"] = float(np.percentile(opt, 99))
+            fast = np.concatenate(
+                [np.asarray(s["elapsed_ms"])[~np.asarray(s["optimised"], bool)] for s in series]
+            )
+            if fast.size:  # the fast path between simulation steps: a cold cache, as on a robot
+                row["fast_step_ms_p50"] = float(np.percentile(fast, 50))
+                row["fast_step_ms_p99"] = float(np.percentile(fast, 99))
             # How often a step that follows an optimised step optimises too: the share of
             # batch-1 reference checks a controller could skip by guessing "still infeasible".
             after = [np.asarray(s["optimised"], bool) for s in series]
