@@ -97,10 +97,16 @@ fn step(c: &mut Criterion) {
         threshold: 1e-6,
         ..defaults.clone()
     };
-    // The real-time budget of the README: 48 samples, 6 elites (as good in closed loop).
+    // The README's real-time budgets: 48 samples, 6 elites and 40 samples, 5 elites (neither
+    // measurably worse than the default in closed loop).
     let full_48 = OptimiserConfig {
         samples: 48,
         elites: 6,
+        ..full.clone()
+    };
+    let full_40 = OptimiserConfig {
+        samples: 40,
+        elites: 5,
         ..full.clone()
     };
     // Paper-size models (hidden 200) with the fp32 and the int8 rollout graph, and the small
@@ -115,6 +121,7 @@ fn step(c: &mut Criterion) {
                 ("fast_path", &fast),
                 ("full", &full),
                 ("full_48_samples", &full_48),
+                ("full_40_samples", &full_40),
             ],
         ),
         (
