@@ -52,6 +52,11 @@ BUDGETS: dict[str, tuple[str, str, dict[str, int]]] = {
         {"samples": 48, "elites": 6, "threshold": 0.21},
     ),
     "paper int8, 40 × 3": ("", "int8", {"samples": 40, "elites": 5}),
+    "paper int8, 40 × 3, threshold 0.22": (
+        "",
+        "int8",
+        {"samples": 40, "elites": 5, "threshold": 0.22},
+    ),
     "paper int8, 48 × 2": ("", "int8", {"samples": 48, "elites": 6, "iterations": 2}),
     "paper int8, 32 × 3": ("", "int8", {"samples": 32, "elites": 6}),
     "small, 64 × 3": ("small", "fp32", {}),
