@@ -123,6 +123,7 @@ def main() -> None:
         "wall_s": time.perf_counter() - t0,
     }
     per_trial = {tag: _rts_by_trial(results, tag) for tag in ["open loop", *tags]}
+    out["trial_keys"] = sorted(per_trial[default])  # the order of every row's rts_per_trial
     for tag in ["open loop", *tags]:
         rows = [r for r in results if r.job.tag == tag]
         m = [r.metrics for r in rows]
