@@ -124,7 +124,9 @@ def export_int8_rollout(
             str(Path(tmp) / "int8.onnx"),
             op_types_to_quantize=["MatMul", "Gemm"],
             weight_type=QuantType.QInt8,  # u8 weights have no fast int8 kernel (2x slower)
-            per_channel=True,  # a scale per output column: less error, same speed
+            # A scale per output column: one per matrix runs a batch-1 rollout 14-17 % faster
+            # but moves the horizon decision on 2.1 % of windows instead of 1.5 % (model card).
+            per_channel=True,
         )
         model = onnx.load(str(Path(tmp) / "int8.onnx"))
     del model.metadata_props[:]
