@@ -17,6 +17,10 @@ pub const DEFAULT_N_BASIS: usize = 3;
 pub const DEFAULT_HORIZON: usize = 10;
 /// Default variance `h` of each Gaussian on normalised time (public code).
 pub const DEFAULT_WIDTH: f64 = 0.015;
+/// Most basis functions.
+pub const MAX_N_BASIS: usize = 1_024;
+/// Longest horizon in control steps (Φ then holds at most 4 M entries, 32 MiB).
+pub const MAX_HORIZON: usize = 4_096;
 
 /// Column-normalised Gaussian basis over a prediction horizon.
 #[derive(Debug, Clone, PartialEq)]
@@ -37,11 +41,13 @@ impl Default for GaussianBasis {
 impl GaussianBasis {
     /// A basis of `n_basis ≥ 1` functions over `horizon ≥ 1` steps with variance `width > 0`.
     pub fn new(n_basis: usize, horizon: usize, width: f64) -> Result<Self> {
-        if n_basis == 0 {
-            return Err(SlipMpcError::parameter("n_basis", "must be ≥ 1", n_basis));
+        if !(1..=MAX_N_BASIS).contains(&n_basis) {
+            let allowed = format!("must be in [1, {MAX_N_BASIS}]");
+            return Err(SlipMpcError::parameter("n_basis", allowed, n_basis));
         }
-        if horizon == 0 {
-            return Err(SlipMpcError::parameter("horizon", "must be ≥ 1", horizon));
+        if !(1..=MAX_HORIZON).contains(&horizon) {
+            let allowed = format!("must be in [1, {MAX_HORIZON}]");
+            return Err(SlipMpcError::parameter("horizon", allowed, horizon));
         }
         if !(width.is_finite() && width > 0.0) {
             return Err(SlipMpcError::parameter(
@@ -64,16 +70,14 @@ impl GaussianBasis {
         let mut matrix = DMatrix::<f64>::zeros(n_basis, horizon);
         for j in 0..horizon {
             let t = grid(j, horizon, 0.0);
-            let exponent = |k: usize| {
-                let d = t - grid(k, n_basis, 0.5);
-                -d * d / (2.0 * width)
-            };
-            // Normalise in log space (subtract the largest exponent) so that narrow widths
-            // cannot underflow every entry of a column to 0 and divide 0 by 0.
-            let max = (0..n_basis).map(exponent).fold(f64::NEG_INFINITY, f64::max);
+            let squared = |k: usize| (t - grid(k, n_basis, 0.5)).powi(2);
+            // Normalise in log space: subtracting the nearest centre's squared distance before
+            // dividing by the width keeps that entry at exp(0) = 1, so no width, however narrow,
+            // underflows a whole column to 0 (0 / 0) or makes −inf − (−inf) (NaN).
+            let nearest = (0..n_basis).map(squared).fold(f64::INFINITY, f64::min);
             let mut column_sum = 0.0;
             for k in 0..n_basis {
-                let v = (exponent(k) - max).exp();
+                let v = (-(squared(k) - nearest) / (2.0 * width)).exp();
                 matrix[(k, j)] = v;
                 column_sum += v;
             }
@@ -158,6 +162,10 @@ mod tests {
     fn rejects_bad_parameters() {
         assert!(GaussianBasis::new(0, 10, 0.015).is_err());
         assert!(GaussianBasis::new(3, 0, 0.015).is_err());
+        // Sizes that would abort on allocation (or overflow n × c) are errors.
+        assert!(GaussianBasis::new(MAX_N_BASIS + 1, 10, 0.015).is_err());
+        assert!(GaussianBasis::new(3, MAX_HORIZON + 1, 0.015).is_err());
+        assert!(GaussianBasis::new(1 << 40, 1 << 40, 0.015).is_err());
         for w in [0.0, -1.0, f64::NAN, f64::INFINITY] {
             let e = GaussianBasis::new(3, 10, w);
             assert!(
@@ -173,6 +181,23 @@ mod tests {
         assert!(b.is_some_and(|b| b.matrix().iter().all(|&v| v == 1.0)));
         let b = GaussianBasis::new(3, 1, 0.01).ok();
         assert!(b.is_some_and(|b| (b.matrix().sum() - 1.0).abs() < 1e-15));
+    }
+
+    #[test]
+    fn any_positive_width_gives_a_finite_basis() -> Result<()> {
+        // A subnormal width made every exponent −inf and the normalisation NaN; in the limit
+        // each step belongs to its nearest centre (ties share).
+        for w in [f64::MIN_POSITIVE, 5e-324, 1e-300, f64::MAX] {
+            let b = GaussianBasis::new(3, 10, w)?;
+            assert!(b.matrix().iter().all(|v| v.is_finite()), "{w}");
+            for j in 0..10 {
+                assert!((b.matrix().column(j).sum() - 1.0).abs() < 1e-12, "{w}");
+            }
+        }
+        let b = GaussianBasis::new(3, 10, 5e-324)?;
+        assert_eq!(b.matrix()[(0, 0)], 1.0);
+        assert_eq!(b.matrix()[(1, 4)], 1.0); // t = 4/9 is nearest to 0.5
+        Ok(())
     }
 
     proptest! {

@@ -70,6 +70,12 @@ pub struct OptimiserConfig {
     pub seed: u64,
 }
 
+/// Most candidates per iteration: 1000× a real-time budget, and the most whose buffers (and
+/// ONNX Runtime's batch) are safe to allocate; beyond it a size error, not an allocation abort.
+pub const MAX_SAMPLES: usize = 65_536;
+/// Most iterations per step.
+pub const MAX_ITERATIONS: usize = 1_000;
+
 impl Default for OptimiserConfig {
     fn default() -> Self {
         Self {
@@ -100,16 +106,20 @@ impl Default for OptimiserConfig {
 impl OptimiserConfig {
     /// Checks every field, naming the first bad one and what is allowed.
     pub fn validate(&self) -> Result<()> {
-        let positive = |name: &str, v: usize| {
-            if v == 0 {
-                Err(SlipMpcError::parameter(name, "must be ≥ 1", v))
-            } else {
+        let count = |name: &str, v: usize, max: usize| {
+            if (1..=max).contains(&v) {
                 Ok(())
+            } else {
+                Err(SlipMpcError::parameter(
+                    name,
+                    format!("must be in [1, {max}]"),
+                    v,
+                ))
             }
         };
-        positive("samples", self.samples)?;
-        positive("iterations", self.iterations)?;
-        positive("elites", self.elites)?;
+        count("samples", self.samples, MAX_SAMPLES)?;
+        count("iterations", self.iterations, MAX_ITERATIONS)?;
+        count("elites", self.elites, MAX_SAMPLES)?;
         if self.elites > self.samples {
             return Err(SlipMpcError::parameter(
                 "elites",
@@ -249,6 +259,8 @@ pub struct Optimiser {
     shift: Vec<f64>,
     /// Spectral amplitudes of the coloured noise, per frequency.
     noise_amplitude: Vec<f64>,
+    /// The noise's Fourier coefficients for one column, one per frequency (scratch).
+    noise_coeffs: Vec<(f64, f64)>,
     rng: Xoshiro256PlusPlus,
     previous: Option<Vec<f32>>,
     weights: Vec<f32>,
@@ -274,6 +286,7 @@ impl Optimiser {
             modulator: Modulator::new(basis, &vec![0.0_f32; c * TWIST_DIM])?,
             shift: shift_matrix(basis),
             noise_amplitude: noise_amplitudes(n, config.noise_colour),
+            noise_coeffs: vec![(0.0, 0.0); n / 2 + 1],
             bounds,
             n_basis: n,
             horizon: c,
@@ -459,7 +472,9 @@ impl Optimiser {
                     *wk = v * probe_factor(probe, idx / TWIST_DIM, idx % TWIST_DIM);
                 }
             } else {
-                sample_coloured(&mut self.rng, &self.noise_amplitude, n, mean, std, w);
+                let amplitude = &self.noise_amplitude;
+                let coeffs = &mut self.noise_coeffs;
+                sample_coloured(&mut self.rng, amplitude, coeffs, n, mean, std, w);
             }
         }
     }
@@ -559,26 +574,28 @@ fn noise_amplitudes(n: usize, beta: f64) -> Vec<f64> {
 }
 
 /// Writes `mean + std ⊙ noise` into `out` (`[n][6]`), the noise coloured along the basis index
-/// independently for each of the six columns.
+/// independently for each of the six columns. `coeffs` is scratch, one entry per amplitude.
 fn sample_coloured(
     rng: &mut Xoshiro256PlusPlus,
     amplitude: &[f64],
+    coeffs: &mut [(f64, f64)],
     n: usize,
     mean: &[f64],
     std: &[f64],
     out: &mut [f32],
 ) {
+    debug_assert_eq!(coeffs.len(), amplitude.len());
     for j in 0..TWIST_DIM {
-        let mut coeffs = [(0.0_f64, 0.0_f64); 8];
-        let terms = amplitude.len().min(coeffs.len());
-        for (m, coeff) in coeffs.iter_mut().enumerate().take(terms) {
+        // Every frequency: a fixed-size buffer of 8 dropped those above the 8th (n ≥ 16),
+        // so the samples' variance fell below 1.
+        for (coeff, &amp) in coeffs.iter_mut().zip(amplitude) {
             let a: f64 = StandardNormal.sample(rng);
             let b: f64 = StandardNormal.sample(rng);
-            *coeff = (a * amplitude[m], b * amplitude[m]);
+            *coeff = (a * amp, b * amp);
         }
         for k in 0..n {
             let mut x = 0.0;
-            for (m, &(a, b)) in coeffs.iter().enumerate().take(terms) {
+            for (m, &(a, b)) in coeffs.iter().enumerate() {
                 let angle = std::f64::consts::TAU * (m * k) as f64 / n as f64;
                 x += a * angle.cos() + b * angle.sin();
             }
@@ -726,20 +743,27 @@ mod tests {
     #[test]
     fn coloured_noise_has_unit_variance() {
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(3);
-        for beta in [0.0, 2.0] {
-            let amp = noise_amplitudes(3, beta);
-            let mut out = vec![0.0_f32; 18];
-            let mut sum_sq = [0.0_f64; 18];
+        // n = 20 has 11 frequencies (an 8-term buffer lost 3 of them: white variance 0.73).
+        for (n, beta) in [(3, 0.0), (3, 2.0), (20, 0.0), (20, 2.0)] {
+            let amp = noise_amplitudes(n, beta);
+            let mut coeffs = vec![(0.0, 0.0); amp.len()];
+            let len = n * TWIST_DIM;
+            let mut out = vec![0.0_f32; len];
+            let mut sum_sq = vec![0.0_f64; len];
+            let (mean, std) = (vec![0.0; len], vec![1.0; len]);
             let trials = 4000;
             for _ in 0..trials {
-                sample_coloured(&mut rng, &amp, 3, &[0.0; 18], &[1.0; 18], &mut out);
+                sample_coloured(&mut rng, &amp, &mut coeffs, n, &mean, &std, &mut out);
                 for (s, &v) in sum_sq.iter_mut().zip(&out) {
                     *s += f64::from(v).powi(2);
                 }
             }
             for s in sum_sq {
                 let var = s / f64::from(trials);
-                assert!((var - 1.0).abs() < 0.1, "beta {beta}: variance {var}");
+                assert!(
+                    (var - 1.0).abs() < 0.1,
+                    "n {n}, beta {beta}: variance {var}"
+                );
             }
         }
     }
@@ -754,6 +778,20 @@ mod tests {
             },
             OptimiserConfig {
                 elites: 100,
+                ..OptimiserConfig::default()
+            },
+            // Sizes whose buffers would abort on allocation are errors.
+            OptimiserConfig {
+                samples: MAX_SAMPLES + 1,
+                ..OptimiserConfig::default()
+            },
+            OptimiserConfig {
+                samples: 1 << 62,
+                elites: 1 << 62,
+                ..OptimiserConfig::default()
+            },
+            OptimiserConfig {
+                iterations: MAX_ITERATIONS + 1,
                 ..OptimiserConfig::default()
             },
             OptimiserConfig {

@@ -5,7 +5,9 @@
 //! first step measured from the observed twist. [`project_acceleration`] walks the trajectory
 //! forward and clamps each step's change into `[lb, ub]`. A step that already satisfies its
 //! bound is left bit for bit as it was, and a clamped one becomes `previous + bound`, so the
-//! projection is idempotent exactly, not just up to rounding.
+//! projection is idempotent exactly, not just up to rounding. The change of a clamped step,
+//! recomputed as `next − previous`, equals the bound up to one rounding of the twist (in
+//! float32, ~1e-8 for twists near 0.1): the bounds hold to the working precision.
 
 use crate::error::{Result, SlipMpcError, ensure_finite, ensure_rows, format_shape};
 use crate::{Real, TWIST_DIM};

@@ -13,7 +13,7 @@ use numpy::{
 use pyo3::exceptions::{PyException, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::sync::PyOnceLock;
-use pyo3::types::{PyDict, PyTuple, PyType};
+use pyo3::types::{PyBool, PyDict, PyTuple, PyType};
 
 use std::path::PathBuf;
 
@@ -124,6 +124,8 @@ impl From<SlipMpcError> for PyErr {
 
 /// An input array copied out of Python (so the work can run without the GIL).
 struct FloatInput {
+    /// The argument's name, for error messages.
+    what: String,
     shape: Vec<usize>,
     data: FloatData,
     /// Came from a Python scalar or sequence rather than an ndarray: like numpy's weak
@@ -143,15 +145,22 @@ impl FloatInput {
         let array = if let Ok(array) = obj.cast::<PyUntypedArray>() {
             array.clone()
         } else {
-            // Sequences and scalars are read as float64, as numpy would.
+            // Sequences and scalars are read as float64 if they hold numbers: numpy alone
+            // would also parse strings ("0.1") and take booleans as 0 and 1.
             let numpy = py.import("numpy")?;
-            let converted = numpy
-                .call_method1("asarray", (obj, numpy.getattr("float64")?))
-                .map_err(|_| SlipMpcError::DType {
-                    what: what.to_owned(),
-                    got: format!("a {} that numpy cannot read as numbers", type_name(obj)),
-                })?;
-            converted.cast_into::<PyUntypedArray>()?
+            let not_numbers = || SlipMpcError::DType {
+                what: what.to_owned(),
+                got: format!("a {} that does not hold only numbers", type_name(obj)),
+            };
+            let raw = numpy
+                .call_method1("asarray", (obj,))
+                .map_err(|_| not_numbers())?;
+            let kind: String = raw.getattr("dtype")?.getattr("kind")?.extract()?;
+            if !matches!(kind.as_str(), "f" | "i" | "u") {
+                return Err(not_numbers().into());
+            }
+            raw.call_method1("astype", (numpy.getattr("float64")?,))?
+                .cast_into::<PyUntypedArray>()?
         };
         let shape = array.shape().to_vec();
         let dtype = array.dtype();
@@ -166,7 +175,12 @@ impl FloatInput {
             }
             .into());
         };
-        let input = Self { shape, data, weak };
+        let input = Self {
+            what: what.to_owned(),
+            shape,
+            data,
+            weak,
+        };
         input.ensure_finite(what)?;
         Ok(input)
     }
@@ -193,11 +207,23 @@ impl FloatInput {
         }
     }
 
-    /// Values as f32; only called when every ndarray input of the call is float32.
-    fn into_f32(self) -> Vec<f32> {
+    /// Values as f32 (a computation in float32, or the ONNX models' inputs). float64 values
+    /// beyond float32's range would turn into ±inf, so they are an error.
+    fn into_f32(self) -> Result<Vec<f32>, SlipMpcError> {
         match self.data {
-            FloatData::F32(v) => v,
-            FloatData::F64(v) => v.into_iter().map(|x| x as f32).collect(),
+            FloatData::F32(v) => Ok(v),
+            FloatData::F64(v) => {
+                let out: Vec<f32> = v.iter().map(|&x| x as f32).collect();
+                match out.iter().position(|x| !x.is_finite()) {
+                    None => Ok(out),
+                    Some(index) => Err(SlipMpcError::parameter(
+                        &self.what,
+                        "values must lie within float32's range (±3.4e38) when computed in \
+                         float32",
+                        format!("{:e} at flat index {index}", v[index]),
+                    )),
+                }
+            }
         }
     }
 
@@ -206,12 +232,16 @@ impl FloatInput {
     }
 }
 
+/// The values in logical (row-major) order, whatever the array's memory layout.
 fn owned<T: numpy::Element + Copy>(array: &PyReadonlyArrayDyn<'_, T>) -> Vec<T> {
-    match array.as_slice() {
-        Ok(slice) => slice.to_vec(),
-        // Non-contiguous views (slices, transposes) are copied in logical order.
-        Err(_) => array.as_array().iter().copied().collect(),
+    // `as_slice` also accepts Fortran-contiguous arrays (transposes among them) and returns
+    // them in memory order, so only C order may be copied as is.
+    if array.is_c_contiguous()
+        && let Ok(slice) = array.as_slice()
+    {
+        return slice.to_vec();
     }
+    array.as_array().iter().copied().collect()
 }
 
 fn type_name(obj: &Bound<'_, PyAny>) -> String {
@@ -241,7 +271,10 @@ fn dispatch<'py>(
     // float32 when every ndarray is float32 (scalars and lists follow); float64 otherwise.
     let any_f32 = inputs.iter().any(FloatInput::is_f32);
     if any_f32 && inputs.iter().all(FloatInput::allows_f32) {
-        let values: Vec<Vec<f32>> = inputs.into_iter().map(FloatInput::into_f32).collect();
+        let values = inputs
+            .into_iter()
+            .map(FloatInput::into_f32)
+            .collect::<Result<Vec<_>, _>>()?;
         let out = py.detach(move || f32_fn(values))?;
         to_numpy(py, out, shape)
     } else {
@@ -458,6 +491,7 @@ fn bound_values(what: &str, input: FloatInput) -> Result<FloatInput, SlipMpcErro
                 FloatData::F64(v) => FloatData::F64(vec![v[0]; TWIST_DIM]),
             };
             Ok(FloatInput {
+                what: input.what,
                 shape: vec![TWIST_DIM],
                 data,
                 weak: input.weak,
@@ -551,7 +585,43 @@ const CONFIG_KEYS: [&str; 17] = [
     "width",
 ];
 
+/// A config number: an int or float, not a bool (which Python would take as 0 or 1).
+fn number(name: &str, value: &Bound<'_, PyAny>) -> PyResult<f64> {
+    match value.extract::<f64>() {
+        Ok(v) if !value.is_instance_of::<PyBool>() => Ok(v),
+        _ => Err(SlipMpcError::parameter(name, "must be a number", repr(value)).into()),
+    }
+}
+
+/// A config integer (not a bool); its range is checked by the caller.
+fn integer<T: for<'a, 'py> FromPyObject<'a, 'py>>(
+    name: &str,
+    value: &Bound<'_, PyAny>,
+    allowed: &str,
+) -> PyResult<T> {
+    match value.extract::<T>() {
+        Ok(v) if !value.is_instance_of::<PyBool>() => Ok(v),
+        _ => Err(SlipMpcError::parameter(name, allowed, repr(value)).into()),
+    }
+}
+
+fn flag(name: &str, value: &Bound<'_, PyAny>) -> PyResult<bool> {
+    value
+        .extract::<bool>()
+        .map_err(|_| SlipMpcError::parameter(name, "must be True or False", repr(value)).into())
+}
+
+fn repr(value: &Bound<'_, PyAny>) -> String {
+    value
+        .repr()
+        .map_or_else(|_| type_name(value), |r| r.to_string())
+}
+
 fn six(name: &str, value: &Bound<'_, PyAny>) -> PyResult<[f64; 6]> {
+    if value.is_instance_of::<PyBool>() {
+        let allowed = "must be a number or 6 numbers";
+        return Err(SlipMpcError::parameter(name, allowed, repr(value)).into());
+    }
     if let Ok(v) = value.extract::<f64>() {
         return Ok([v; 6]);
     }
@@ -574,27 +644,28 @@ fn parse_config(config: Option<&Bound<'_, PyDict>>) -> PyResult<(OptimiserConfig
     for (key, value) in config.iter() {
         let key: String = key.extract()?;
         let count = |v: &Bound<'_, PyAny>| -> PyResult<usize> {
-            let n: i64 = v.extract()?;
+            let n: i64 = integer(&key, v, "must be an integer ≥ 1")?;
             Ok(positive_count(&key, n)?)
         };
+        let num = |v: &Bound<'_, PyAny>| number(&key, v);
         match key.as_str() {
             "samples" => c.samples = count(&value)?,
             "iterations" => c.iterations = count(&value)?,
             "elites" => c.elites = count(&value)?,
-            "shrink" => c.shrink = value.extract()?,
-            "keep_elites" => c.keep_elites = value.extract()?,
-            "noise_colour" => c.noise_colour = value.extract()?,
+            "shrink" => c.shrink = num(&value)?,
+            "keep_elites" => c.keep_elites = num(&value)?,
+            "noise_colour" => c.noise_colour = num(&value)?,
             "initial_std" => c.initial_std = six("initial_std", &value)?,
-            "min_std_fraction" => c.min_std_fraction = value.extract()?,
-            "momentum" => c.momentum = value.extract()?,
-            "threshold" => c.threshold = value.extract()?,
+            "min_std_fraction" => c.min_std_fraction = num(&value)?,
+            "momentum" => c.momentum = num(&value)?,
+            "threshold" => c.threshold = num(&value)?,
             "lower" => c.lower = six("lower", &value)?,
             "upper" => c.upper = six("upper", &value)?,
-            "warm_start" => c.warm_start = value.extract()?,
-            "seed" => c.seed = value.extract()?,
-            "n_basis" => n_basis = value.extract()?,
-            "horizon" => horizon = value.extract()?,
-            "width" => width = value.extract()?,
+            "warm_start" => c.warm_start = flag(&key, &value)?,
+            "seed" => c.seed = integer(&key, &value, "must be an integer in [0, 2⁶⁴)")?,
+            "n_basis" => n_basis = integer(&key, &value, "must be an integer ≥ 1")?,
+            "horizon" => horizon = integer(&key, &value, "must be an integer ≥ 1")?,
+            "width" => width = num(&value)?,
             _ => {
                 return Err(SlipMpcError::parameter(
                     "config",
@@ -635,7 +706,7 @@ fn f32_input(what: &str, obj: &Bound<'_, PyAny>, shape: &[usize]) -> PyResult<Ve
     if input.shape != shape {
         return Err(SlipMpcError::shape(what, format_shape(shape), input.shape_text()).into());
     }
-    Ok(input.into_f32())
+    Ok(input.into_f32()?)
 }
 
 #[pymethods]

@@ -178,6 +178,28 @@ def test_config_round_trip_and_bad_config(models: Path):
         ProactiveController.from_pretrained(models, horizon=8)
 
 
+@pytest.mark.parametrize(
+    ("config", "message"),
+    [
+        # These aborted the process (allocation failure) or raised a PanicException.
+        ({"samples": 10**12}, r"samples: must be in \[1, 65536\], got 1000000000000"),
+        ({"samples": 2**62, "elites": 2**62}, r"samples: must be in \[1, 65536\]"),
+        ({"samples": 2**70}, r"samples: must be an integer ≥ 1, got 1180591620717411303424"),
+        ({"iterations": 10**6}, r"iterations: must be in \[1, 1000\]"),
+        # These raised OverflowError / TypeError, or were taken as numbers.
+        ({"seed": -1}, r"seed: must be an integer in \[0, 2⁶⁴\), got -1"),
+        ({"upper": True}, r"upper: must be a number or 6 numbers, got True"),
+        ({"samples": True}, r"samples: must be an integer ≥ 1, got True"),
+        ({"threshold": "0.5"}, r"threshold: must be a number, got '0.5'"),
+        ({"warm_start": "yes"}, r"warm_start: must be True or False, got 'yes'"),
+        ({"lower": ["-0.1"] * 6}, r"lower: expected a float32 or float64 array, got a list"),
+    ],
+)
+def test_config_values_of_the_wrong_kind_or_size(models: Path, config: dict, message: str):
+    with pytest.raises(slipmpc.InputError, match=message):
+        ProactiveController.from_pretrained(models, **config)
+
+
 def test_bad_step_inputs(models: Path):
     ctl = ProactiveController.from_pretrained(models)
     tactile, robot, reference, observed = inputs()
@@ -197,9 +219,27 @@ def test_bad_step_inputs(models: Path):
         ctl.step(bad, robot, reference, observed)
     with pytest.raises(slipmpc.DTypeError, match="int64"):
         ctl.step(tactile, robot.astype(np.int64), reference, observed)
-    # float64 inputs are accepted (converted to the models' float32).
+    # float64 inputs are accepted (converted to the models' float32)...
     r = ctl.step(tactile.astype(np.float64), robot, reference.astype(np.float64), observed)
     assert r.command.dtype == np.float32
+    # ...unless a value does not fit float32, which would become inf.
+    big = reference.astype(np.float64)
+    big[3, 1] = 1e39
+    with pytest.raises(ParameterError, match=r"reference: .*float32's range.*at flat index 19"):
+        ctl.step(tactile, robot, big, observed)
+
+
+def test_step_reads_any_memory_layout(models: Path):
+    # Fortran-ordered inputs were read in memory order: another context, another verdict.
+    tactile, robot, reference, observed = inputs()
+    want = ProactiveController.from_pretrained(models).step(tactile, robot, reference, observed)
+    f = np.asfortranarray
+    got = ProactiveController.from_pretrained(models).step(
+        f(tactile), f(robot), f(reference), observed
+    )
+    for name in ("command", "plan", "slip_prob"):
+        np.testing.assert_array_equal(getattr(got, name), getattr(want, name), err_msg=name)
+    assert (got.optimised, got.feasible) == (want.optimised, want.feasible)
 
 
 def test_missing_and_malformed_models(models: Path, tmp_path: Path, monkeypatch):

@@ -124,6 +124,53 @@ def test_precision_follows_dtype() -> None:
     )
 
 
+def test_memory_layout_does_not_change_results() -> None:
+    # Fortran-ordered arrays (a transpose of a C array is one) were read in memory order.
+    rng = np.random.default_rng(2)
+    x = rng.normal(size=(10, 6))
+    weights = rng.normal(scale=0.1, size=(3, 6))
+    layouts = {
+        "fortran": np.asfortranarray,
+        "transpose of a transpose": lambda a: a.T.copy().T,
+        "strided": lambda a: np.repeat(a, 2, axis=-1)[..., ::2],
+    }
+    calls = {
+        "twist_to_spherical": lambda a, w: slipmpc.twist_to_spherical(a),
+        "spherical_to_twist": lambda a, w: slipmpc.spherical_to_twist(a),
+        "modulate": lambda a, w: slipmpc.modulate(a, w, B),
+        "project_acceleration": lambda a, w: slipmpc.project_acceleration(
+            a, np.zeros(6), -0.05, 0.05
+        ),
+    }
+    for name, call in calls.items():
+        want = call(x, weights)
+        for layout, convert in layouts.items():
+            got = call(convert(x), convert(weights))
+            np.testing.assert_array_equal(got, want, err_msg=f"{name}, {layout}")
+            assert got.flags.c_contiguous
+
+
+def test_float64_values_beyond_float32_are_an_error_not_inf() -> None:
+    r32 = np.zeros((10, 6), np.float32)
+    with pytest.raises(ParameterError, match=r"weights: values must lie within float32's range"):
+        slipmpc.modulate(r32, [[1e39] * 6] * 3, B)
+    with pytest.raises(ParameterError, match=r"observed: .*float32's range.*1e39 at flat index 2"):
+        slipmpc.project_acceleration(r32, [0, 0, 1e39, 0, 0, 0], -0.05, 0.05)
+    # In float64 the same values are fine.
+    assert np.isfinite(slipmpc.modulate(R, [[1e39] * 6] * 3, B)).all()
+
+
+@pytest.mark.parametrize(
+    ("value", "got"),
+    [([["0.1"] * 6], "list"), ([[True] * 6], "list"), (True, "bool"), ([None] * 6, "list")],
+)
+def test_sequences_must_hold_numbers(value: object, got: str) -> None:
+    # numpy alone would parse the strings and take the booleans as 0 and 1.
+    with pytest.raises(DTypeError, match=f"a {got} that does not hold only numbers"):
+        slipmpc.twist_to_spherical(value)
+    assert slipmpc.twist_to_spherical([[1, 0, 0, 0, 0, 1]]).dtype == np.float64  # ints are
+
+
 # --- basis ------------------------------------------------------------------------------------
 
 
@@ -134,6 +181,14 @@ def test_basis_matches_numpy(n: int, c: int, h: float) -> None:
     assert b.matrix.shape == (n, c)
     np.testing.assert_allclose(b.matrix, np_basis(n, c, h), atol=1e-12)
     np.testing.assert_allclose(b.matrix.sum(axis=0), 1.0, atol=1e-12)
+
+
+def test_basis_is_finite_for_any_positive_width() -> None:
+    # A subnormal width gave NaN columns, and modulate with zero weights NaN plans.
+    b = GaussianBasis(3, 10, 5e-324)
+    assert np.isfinite(b.matrix).all()
+    np.testing.assert_allclose(b.matrix.sum(axis=0), 1.0)
+    np.testing.assert_array_equal(slipmpc.modulate(R + 0.1, W, b), R + 0.1)
 
 
 def test_basis_defaults_repr_pickle() -> None:
@@ -154,6 +209,9 @@ def test_basis_defaults_repr_pickle() -> None:
         ((3, 10, 0.0), "width"),
         ((3, 10, -1.0), "width"),
         ((3, 10, float("nan")), "width"),
+        # Sizes that aborted the process on allocation.
+        ((2**24, 2**24, 0.01), r"n_basis: must be in \[1, 1024\]"),
+        ((3, 2**40, 0.01), r"horizon: must be in \[1, 4096\]"),
     ],
 )
 def test_basis_rejects_bad_parameters(args: tuple[int, int, float], name: str) -> None:
