@@ -104,6 +104,23 @@ def test_experiment_reactive_vs_proactive_writes_json_md_png(models: Path, tmp_p
             "valid motions: TM-1, TM-2, TM-3",
         ),
         (["experiment", "table1", "--out", "/tmp/x", "--profiles", "sine"], "valid profiles"),
+        # Options an experiment has no use for were silently ignored.
+        (
+            ["experiment", "table2", "--out", "/tmp/x", "--motions", "TM-2"],
+            "table2 takes no --motions: it runs TM-1 trapezoid",
+        ),
+        (
+            ["experiment", "fig3", "--out", "/tmp/x", "--profiles", "quintic"],
+            "fig3 takes no --profiles",
+        ),
+        (
+            ["experiment", "fig3", "--out", "/tmp/x", "--objects", "Domino,Rice"],
+            "fig3 shows one object, got --objects Domino,Rice",
+        ),
+        (
+            ["experiment", "table2", "--out", "/tmp/x", "--objects", "mine.toml"],
+            "experiment --objects takes catalogue names",
+        ),
     ],
 )
 def test_bad_arguments_exit_nonzero_with_clear_messages(
@@ -115,6 +132,19 @@ def test_bad_arguments_exit_nonzero_with_clear_messages(
         code = int(exc.code or 0)
     assert code != 0
     assert needle in capsys.readouterr().err
+
+
+def test_a_file_in_the_way_of_an_output_is_a_clear_error_before_any_work(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    blocker = tmp_path / "results"
+    blocker.write_text("not a directory")
+    # experiment found it after the whole run, and lost the results with a traceback.
+    assert main(["experiment", "fig3", "--out", str(blocker)]) == 2
+    assert "exists and is not a directory" in capsys.readouterr().err
+    # collect raised FileExistsError with a traceback.
+    assert main(["collect", "--trials", "1", "--out", str(blocker / "x.h5"), "--quiet"]) == 2
+    assert "slipmpc collect: error: [Errno 17] File exists" in capsys.readouterr().err
 
 
 def test_missing_models_directory_is_a_clear_error(

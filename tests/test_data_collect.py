@@ -11,7 +11,9 @@ import pytest
 
 from slipmpc.data import CollectError, DatasetError, collect, load, plan_trials, slip_statistics
 from slipmpc.data.dataset import STEP_DATASETS, file_attrs, iter_trials
+from slipmpc.sim.env import EnvConfig
 from slipmpc.sim.objects import get_object
+from slipmpc.sim.tactile import TactileConfig
 
 # the module (the package re-exports a function of the same name)
 collect_mod = importlib.import_module("slipmpc.data.collect")
@@ -132,6 +134,16 @@ def test_resume_with_other_settings_is_refused(reference_file: Path) -> None:
         collect(4, reference_file, OBJS, seed=99, workers=1, progress=False)
     with pytest.raises(CollectError, match="different settings"):
         collect(4, reference_file, OBJS[:1], seed=11, workers=1, progress=False)
+    # Sensor noise (any environment setting, not only the rates) is part of the check.
+    noisy = EnvConfig(tactile=TactileConfig(noise_std=1.0))
+    with pytest.raises(CollectError, match="different settings"):
+        collect(4, reference_file, OBJS, seed=11, workers=1, config=noisy, progress=False)
+
+
+def test_asking_for_fewer_trials_than_the_file_holds_is_an_error(reference_file: Path) -> None:
+    # It reported "4 trials (0 new)" for --trials 2: the file is never trimmed.
+    with pytest.raises(CollectError, match=r"already holds 4 trials, more than trials=2"):
+        collect(2, reference_file, OBJS, seed=11, workers=1, progress=False)
 
 
 @pytest.mark.parametrize(

@@ -89,6 +89,8 @@ def test_split_is_by_trial_and_excludes_test_objects(trials: list[Trial]) -> Non
     assert split_trials(trials, 0.4, seed=0).ids() == s.ids()
 
 
+# Tiny data: its validation windows hold no slip, so the threshold calibration warns.
+@pytest.mark.filterwarnings("ignore:no threshold reaches slip recall")
 def test_training_lowers_the_loss_and_writes_a_run(run_dir: Path) -> None:
     m = json.loads((run_dir / "metrics.json").read_text())
     for phase in ("actp", "classifier"):
@@ -105,6 +107,8 @@ def test_training_lowers_the_loss_and_writes_a_run(run_dir: Path) -> None:
         assert (run_dir / f).is_file()
 
 
+# Tiny data: its validation windows hold no slip, so the threshold calibration warns.
+@pytest.mark.filterwarnings("ignore:no threshold reaches slip recall")
 def test_resume_continues_where_the_run_stopped(dataset: Path, tmp_path: Path) -> None:
     base = ["--data", str(dataset), "--out", str(tmp_path), "--hidden", "8"]
     base += ["--classifier-epochs", "1", "--batch-size", "64", "--val-fraction", "0.4"]
@@ -184,3 +188,17 @@ def test_bad_data_file_gives_clear_error(tmp_path: Path) -> None:
     p.write_text("not hdf5")
     with pytest.raises(ModelFileError, match="not a readable HDF5"):
         load_trials(p)
+
+
+def test_threshold_calibration_warns_when_recall_cannot_be_reached() -> None:
+    from slipmpc.models.train import recall_threshold
+
+    prob = np.linspace(0.1, 0.9, 20, dtype=np.float32).reshape(4, 5)
+    target = np.zeros((4, 5), dtype=bool)
+    target[1, 2] = True
+    # Slip anywhere in window 1, whose largest probability is 0.479: the largest threshold.
+    assert recall_threshold(prob, target)["threshold"] == 0.47
+    # No slip in the validation windows: it stored 0.01 without a word.
+    with pytest.warns(UserWarning, match=r"no threshold reaches slip recall 0.9 .*0 of 4"):
+        out = recall_threshold(prob, np.zeros((4, 5), dtype=bool))
+    assert out["threshold"] == 0.01

@@ -90,6 +90,7 @@ def test_a_failing_consumer_cancels_the_rest(tmp_path: Path) -> None:
 
 _ORPHAN_SCRIPT = """
 import os, sys, time
+from slipmpc.cli import _sigterm_raises
 from slipmpc.process_pool import run_unordered
 
 def nap(path):
@@ -100,7 +101,9 @@ def nothing():
     pass
 
 if __name__ == "__main__":
-    run_unordered(nap, [sys.argv[1]] * 4, 2, nothing, (), print, context="spawn")
+    # As the CLI runs it: a SIGTERM handler that a forked worker inherits.
+    with _sigterm_raises():
+        run_unordered(nap, [sys.argv[1]] * 4, 2, nothing, (), print, context=sys.argv[2])
 """
 
 
@@ -113,11 +116,12 @@ def _alive(pid: int) -> bool:
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
-def test_workers_end_when_their_parent_is_killed(tmp_path: Path) -> None:
+@pytest.mark.parametrize("context", ["spawn", "fork"])  # experiment, collect
+def test_workers_end_when_their_parent_is_killed(tmp_path: Path, context: str) -> None:
     script = tmp_path / "orphans.py"
     script.write_text(_ORPHAN_SCRIPT)
     mark = tmp_path / "started"
-    p = subprocess.Popen([sys.executable, str(script), str(mark)])
+    p = subprocess.Popen([sys.executable, str(script), str(mark), context])
     workers: list[int] = []
     try:
         deadline = time.monotonic() + 60

@@ -9,7 +9,6 @@ same way, workers included, with status 143.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import signal
@@ -18,6 +17,8 @@ import threading
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
+
+from slipmpc.result_files import write_json
 
 Handler = Callable[[argparse.Namespace], int]
 
@@ -89,7 +90,7 @@ def _cmd_collect(args: argparse.Namespace) -> int:
         )
     if args.stats_json is not None:
         payload = {"path": str(res.path), "wall_time_s": res.wall_time, "stats": res.stats}
-        Path(args.stats_json).write_text(json.dumps(payload, indent=1))
+        write_json(args.stats_json, payload)
     return 0
 
 
@@ -170,8 +171,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         + (", object DROPPED" if m.dropped else "")
     )
     if args.json is not None:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(log.to_json(tactile=args.tactile), indent=1))
+        write_json(args.json, log.to_json(tactile=args.tactile))
         print(f"wrote {args.json}", file=sys.stderr)
     if args.plot is not None:
         from slipmpc.eval.plots import plot_trial
@@ -196,8 +196,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     path = save_demo_plot(logs, args.plot)
     print(f"\nfigure: {path}")
     if args.json is not None:
-        payload = {log.controller: log.to_json() for log in logs}
-        Path(args.json).write_text(json.dumps(payload, indent=1))
+        write_json(args.json, {log.controller: log.to_json() for log in logs})
         print(f"json: {args.json}")
     return 0
 
@@ -219,6 +218,12 @@ def _cmd_experiment(args: argparse.Namespace) -> int:
     if args.objects is not None:
         from slipmpc.sim.objects import resolve_objects
 
+        if any(item.strip().lower().endswith(".toml") for item in args.objects.split(",")):
+            # The workers build objects from catalogue names; a user object would be unknown.
+            raise ValueError(
+                "experiment --objects takes catalogue names and sets (train, test, all); "
+                "run user objects from a .toml file with `slipmpc run --object FILE`"
+            )
         cfg = replace(cfg, objects=tuple(o.name for o in resolve_objects(args.objects)))
     if args.motions is not None or args.profiles is not None:
         from slipmpc.eval.runner import normalise_motion, normalise_profile
@@ -411,7 +416,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         with _sigterm_raises():
             return handler(args)
-    except (ValueError, FileNotFoundError) as exc:  # input errors (they list what is allowed)
+    except (ValueError, OSError) as exc:  # input errors (they list what is allowed), bad paths
         print(f"slipmpc {command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as exc:  # the workers are stopped; say so instead of a traceback

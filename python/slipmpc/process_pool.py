@@ -34,17 +34,23 @@ _PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 
 
 def _die_with_parent(parent: int) -> None:
-    """Ask Linux to SIGTERM this process when its parent ends (a no-op elsewhere)."""
+    """Ask Linux to SIGKILL this process when its parent ends (a no-op elsewhere).
+
+    SIGKILL, not SIGTERM: a handler can catch SIGTERM, and a forked worker inherits the
+    parent's (``slipmpc``'s CLI raises on it), so with fork the orphans lived on."""
     if not sys.platform.startswith("linux"):
         return
     libc = ctypes.CDLL(None, use_errno=True)
-    if libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0) != 0:
+    if libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) != 0:
         return  # not fatal: the worker then only outlives a parent killed by SIGKILL
     if os.getppid() != parent:  # the parent ended before the request was in place
         os._exit(1)
 
 
 def _worker_init(parent: int, initializer: Callable[..., None], initargs: tuple[Any, ...]) -> None:
+    # A forked worker has the parent's SIGTERM handler; the executor stops workers with
+    # SIGTERM, which must end them, not raise inside whatever task they run.
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     _die_with_parent(parent)
     initializer(*initargs)
 

@@ -31,7 +31,7 @@ import os
 import shutil
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -224,6 +224,9 @@ def _manifest(objects: Sequence[ObjectSpec], seed: int, config: EnvConfig) -> di
         ],
         "control_period": config.control_period,
         "timestep": config.timestep,
+        # Everything else the trials depend on (sensor noise, grasp, gripper), as JSON would
+        # read it back, so that a resume cannot mix settings.
+        "env_config": json.loads(json.dumps(asdict(config))),
     }
 
 
@@ -241,6 +244,7 @@ def _file_attrs(manifest: dict[str, Any], n: int) -> dict[str, Any]:
         "objects_json": json.dumps(manifest["objects"]),
         "control_period": manifest["control_period"],
         "timestep": manifest["timestep"],
+        "env_config_json": json.dumps(manifest["env_config"]),
         "slip_threshold_deg": SLIP_THRESHOLD_DEG,
         "slipmpc_version": __version__,
         "mujoco_version": mujoco.__version__,
@@ -262,6 +266,8 @@ def _existing_manifest(out: Path) -> dict[str, Any] | None:
                 "objects": json.loads(f.attrs["objects_json"]),
                 "control_period": float(f.attrs["control_period"]),
                 "timestep": float(f.attrs["timestep"]),
+                # Files written before it was recorded read None: they cannot be resumed.
+                "env_config": json.loads(f.attrs.get("env_config_json", "null")),
             }
     except (OSError, KeyError) as exc:
         raise CollectError(
@@ -286,7 +292,8 @@ def collect(
         objects: object specs, used in turn.
         seed: collection seed (same seed → same contents).
         workers: processes (≥ 1).
-        config: environment settings (rates, noise); part of the resume check.
+        config: environment settings (rates, noise, grasp); all of it is part of the resume
+            check.
         progress: show a tqdm bar.
 
     Raises:
@@ -311,7 +318,7 @@ def collect(
     old = _existing_manifest(out)
     if old is not None and old != manifest:
         raise CollectError(
-            f"{out} was collected with different settings (seed/objects/rates): "
+            f"{out} was collected with different settings (seed/objects/environment): "
             f"{old} != {manifest}; use another --out or delete it"
         )
     parts.mkdir(exist_ok=True)
@@ -319,7 +326,7 @@ def collect(
     if mpath.exists():
         if json.loads(mpath.read_text()) != json.loads(json.dumps(manifest)):
             raise CollectError(
-                f"{parts} holds trials of a different collection (seed/objects/rates); "
+                f"{parts} holds trials of a different collection (seed/objects/environment); "
                 "use another --out or delete it"
             )
     else:
@@ -333,6 +340,11 @@ def collect(
     if old is not None:
         with h5py.File(out, "r") as f:
             done |= {int(k[len(TRIAL_PREFIX) :]) for k in f if k.startswith(TRIAL_PREFIX)}
+        if len(done) > trials:
+            raise CollectError(
+                f"{out} already holds {len(done)} trials, more than trials={trials}: a data set "
+                f"is extended, never trimmed; ask for ≥ {len(done)} trials or use another --out"
+            )
     done |= {int(p.stem[len(TRIAL_PREFIX) :]) for p in parts.glob(f"{TRIAL_PREFIX}*.h5")}
     pending = [p for p in plans if p.index not in done]
 

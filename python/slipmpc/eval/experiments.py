@@ -38,6 +38,7 @@ from slipmpc.control.factory import (
     TRAJECTORY_CONFIG,
     ControllerSettings,
 )
+from slipmpc.result_files import write_json, write_text
 from slipmpc.sim.objects import TEST_OBJECTS, TRAIN_OBJECTS
 from slipmpc.sim.trajectories import MOTIONS, NOVEL_GOAL, NOVEL_START, PROFILES
 
@@ -103,17 +104,9 @@ def _stats_json(stats: dict[str, Stat]) -> dict[str, dict[str, float]]:
 
 
 def _write(cfg: ExperimentConfig, name: str, payload: dict[str, Any], md: str) -> None:
-    cfg.out.mkdir(parents=True, exist_ok=True)
-    (cfg.out / f"{name}.json").write_text(json.dumps(payload, indent=1, default=_default))
-    (cfg.out / f"{name}.md").write_text(md)
-
-
-def _default(o: Any) -> Any:
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, float) and math.isnan(o):
-        return None
-    raise TypeError(f"not JSON serialisable: {type(o)}")
+    # Atomic, strict JSON (NaN → null): a run stopped mid-write keeps the previous results.
+    write_json(cfg.out / f"{name}.json", payload)
+    write_text(cfg.out / f"{name}.md", md)
 
 
 def _run(cfg: ExperimentConfig, jobs: list[Job], desc: str) -> tuple[list[TrialResult], float]:
@@ -359,6 +352,14 @@ def table3(cfg: ExperimentConfig) -> dict[str, Any]:
 
 def table2(cfg: ExperimentConfig) -> dict[str, Any]:
     """Proactive per object (train and test), TM-1 trapezoid; open loop for scale."""
+    _reject(cfg, "table2", "it runs TM-1 trapezoid for every object (the paper's Table 2)")
+    if cfg.objects is not None:
+        known = {**TRAIN_OBJECTS, **TEST_OBJECTS}
+        if unknown := [o for o in cfg.objects if o not in known]:
+            raise ValueError(
+                f"table2 reports catalogue objects by set (train/test); {unknown} are not "
+                f"among them: {sorted(known)}"
+            )
     repeats = cfg.repeats or 5
     train = [o for o in (cfg.objects or TRAIN_OBJECTS) if o in TRAIN_OBJECTS]
     test = [o for o in (cfg.objects or TEST_OBJECTS) if o in TEST_OBJECTS]
@@ -488,10 +489,13 @@ def reactive_vs_proactive(cfg: ExperimentConfig) -> dict[str, Any]:
 
 def fig3(cfg: ExperimentConfig) -> dict[str, Any]:
     """Reference vs modulated acceleration and rotation with and without control (Domino)."""
+    _reject(cfg, "fig3", "it shows TM-1 under all three profiles (the paper's Fig. 3)")
+    if cfg.objects is not None and len(cfg.objects) != 1:
+        raise ValueError(f"fig3 shows one object, got --objects {','.join(cfg.objects)}")
     repeats = cfg.repeats or 5
     objects = cfg.objects or ("Domino",)
     jobs = _grid_jobs(
-        ("open-loop", "proactive"), objects[:1], ("tm1",), PROFILES, repeats, keep_series=True
+        ("open-loop", "proactive"), objects, ("tm1",), PROFILES, repeats, keep_series=True
     )
     results, wall = _run(cfg, jobs, "fig3")
     from .plots import plot_fig3
@@ -663,10 +667,22 @@ RUNNERS: dict[str, Callable[[ExperimentConfig], dict[str, Any]]] = {
 }
 
 
+def _reject(cfg: ExperimentConfig, name: str, why: str) -> None:
+    """Options an experiment has no use for are an error, not silently ignored."""
+    given = [opt for opt, v in (("--motions", cfg.motions), ("--profiles", cfg.profiles)) if v]
+    if given:
+        raise ValueError(f"{name} takes no {' or '.join(given)}: {why}")
+
+
 def run_experiment(name: str, cfg: ExperimentConfig) -> dict[str, Any]:
-    """Run experiment ``name`` (one of :data:`EXPERIMENTS`); ValueError lists the valid ones."""
+    """Run experiment ``name`` (one of :data:`EXPERIMENTS`); ValueError lists the valid ones,
+    or names an option the experiment does not take, or an ``out`` that is not a directory
+    (checked before the run, not after it)."""
     if name not in RUNNERS:
         raise ValueError(f"unknown experiment {name!r}; valid experiments: {list(EXPERIMENTS)}")
+    if cfg.out.exists() and not cfg.out.is_dir():
+        raise ValueError(f"out {str(cfg.out)!r} exists and is not a directory")
+    cfg.out.mkdir(parents=True, exist_ok=True)
     return RUNNERS[name](cfg)
 
 

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from slipmpc import InputError
+from slipmpc.result_files import write_json, write_text
 
 from .metrics import horizon_metrics, prf
 from .runtime import load_session, metadata, run_batched
@@ -342,9 +343,9 @@ def evaluate_main(argv: Sequence[str] | None = None) -> int:
         md += f"### Slip threshold {th:g}\n\n" + markdown_table(res) + "\n"
     if a.out:
         a.out.parent.mkdir(parents=True, exist_ok=True)
-        a.out.write_text(json.dumps({"thresholds": results}, indent=1))
+        write_json(a.out, {"thresholds": results})
     if a.markdown:
         a.markdown.parent.mkdir(parents=True, exist_ok=True)
-        a.markdown.write_text(md)
+        write_text(a.markdown, md)
     print(md)
     return 0

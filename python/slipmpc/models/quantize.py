@@ -18,7 +18,6 @@ contract graphs by :mod:`.onnx_import`).
 from __future__ import annotations
 
 import argparse
-import json
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
@@ -28,6 +27,7 @@ import numpy as np
 import torch
 
 from slipmpc.control.proactive import INT8_ROLLOUT_FILE, THRESHOLD_KEY
+from slipmpc.result_files import to_json, write_json
 
 from .actp import ACTP
 from .cells import CellRolloutSlip
@@ -189,8 +189,7 @@ def quantize_main(argv: Sequence[str] | None = None) -> int:
         windows = make_windows(load_trials(a.data)[: a.trials])
     keep = {k: v for k, v in meta.items() if k != "slipmpc_kind"}
     report = export_int8_rollout(actp, clf, root, suffix, keep, windows)
-    text = json.dumps(report, indent=2)
-    print(text)
+    print(to_json(report, indent=2))
     if a.json is not None:
-        a.json.write_text(text + "\n")
+        write_json(a.json, report, indent=2)
     return 0

@@ -23,6 +23,7 @@ import argparse
 import json
 import math
 import time
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -34,6 +35,7 @@ from torch import Tensor, nn
 from tqdm.auto import tqdm
 
 from slipmpc import InputError
+from slipmpc.result_files import write_json
 
 from .actp import ACTP, ACTPConfig
 from .checkpoint import save_model
@@ -179,6 +181,8 @@ def _fit(
             done, stop_reason = True, f"early_stopping (patience {cfg.patience})"
         elif time_budget_s is not None and row["elapsed_s"] >= time_budget_s:
             done, stop_reason = True, f"time_budget ({time_budget_s:.0f} s)"
+        # Atomically: a kill during the write must leave the previous epoch's state to resume.
+        partial = state_path.with_name(state_path.name + ".partial")
         torch.save(
             {
                 "model": model.state_dict(),
@@ -193,8 +197,9 @@ def _fit(
                 "elapsed_s": row["elapsed_s"],
                 "done": done,
             },
-            state_path,
+            partial,
         )
+        partial.replace(state_path)
     model.load_state_dict(best_state)
     model.eval()
     return {
@@ -286,6 +291,14 @@ def recall_threshold(
                 "threshold": round(float(th), 2),
                 **{k: m[k] for k in ("precision", "recall", "f1")},
             }  # type: ignore[misc]
+    # No slip in the validation windows, or none found even at 0.01: the controller would
+    # then see slip everywhere, so say so rather than ship it quietly.
+    warnings.warn(
+        f"no threshold reaches slip recall {recall} on the validation windows "
+        f"({int(anywhere_t.sum())} of {len(anywhere_t)} hold slip); stored 0.01, which flags "
+        "slip almost everywhere: collect more trials with slip",
+        stacklevel=2,
+    )
     return best
 
 
@@ -343,7 +356,7 @@ def train_models(
     if not split.val:
         raise InputError("no validation trials: need at least 2 trials of some training object")
     assert not {t.trial_id for t in split.train} & {t.trial_id for t in split.val}
-    (out / "split.json").write_text(json.dumps(split.ids(), indent=1))
+    write_json(out / "split.json", split.ids())
     norm = fit_normalisation(split.train)
     wt = make_windows(split.train, stride=cfg.stride)
     wv = make_windows(split.val)
@@ -462,7 +475,7 @@ def train_models(
         "torch_threads": cfg.threads,
         "torch_version": torch.__version__,
     }
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=1))
+    write_json(out / "metrics.json", metrics)
     return metrics
 
 
@@ -546,7 +559,7 @@ def train_main(argv: Sequence[str] | None = None) -> int:
             windows=make_windows(trials[:4]),
         )
         metrics["export"] = report
-        (Path(a.out) / "metrics.json").write_text(json.dumps(metrics, indent=1))
+        write_json(Path(a.out) / "metrics.json", metrics)
     print(
         json.dumps(
             {

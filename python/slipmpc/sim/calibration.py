@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 from tqdm import tqdm
 
+from slipmpc.result_files import write_json
 from slipmpc.sim.env import DEFAULT_GRIP_FORCE, SLIP_THRESHOLD_DEG, SlipEnv
 from slipmpc.sim.objects import ALL_OBJECTS
 from slipmpc.sim.trajectories import MOTIONS, PROFILES
@@ -180,7 +181,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             ],
         }
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "slip_calibration.json").write_text(json.dumps(table, indent=1))
+    write_json(args.out / "slip_calibration.json", table)
     if not args.no_figure:
         path = make_figure(args.out, FIGURE_EXAMPLES)
         print(f"figure: {path}")
