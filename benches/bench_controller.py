@@ -3,9 +3,11 @@
 Peers:
 
 * **trust-constr**: the public code's optimiser re-implemented — scipy ``trust-constr``
-  (20 iterations) on ``mean(ζ²) + 20·mean(round(p_slip))`` over the 18 basis weights, one
+  (``maxiter`` 20 and scipy's default tolerances, which end most runs earlier: the iterations
+  run are reported) on ``mean(ζ²) + 20·mean(round(p_slip))`` over the 18 basis weights, one
   batch-1 onnxruntime call of the fused ``actp_slip`` graph per evaluation, no acceleration
-  constraint (the public code had none);
+  constraint (the public code had none). It runs on the first ``--peer-steps`` cases only;
+  ``on_trust_constr_cases`` gives every method's figures on those cases;
 * **numpy CEM**: a batched cross-entropy method in numpy with the Rust optimiser's
   evaluation budget (same populations and iterations), every iteration's candidates in one
   onnxruntime call — once with the split graphs (context encoded once per step, as the Rust
@@ -14,7 +16,8 @@ Peers:
 
 Per method: latency percentiles (ms), the objective ‖ζ‖² of the returned plan, and how often
 the returned plan satisfies the constraints (predicted slip-free by the same model at the
-controller's threshold *and* inside the acceleration bounds). ``objective_paired`` compares the
+controller's threshold *and* inside the acceleration bounds; the slip constraint alone is
+reported too). ``objective_paired`` compares the
 Rust step with each peer on the same cases: the objective where both plans satisfy the
 constraints, the mean predicted slip where neither does (there the feasibility-first ranking
 prefers less slip to a smaller bend, so an all-steps mean objective mixes the two). The methods
@@ -31,7 +34,6 @@ the float model.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import time
@@ -46,6 +48,7 @@ from scipy.optimize import minimize
 import slipmpc
 from slipmpc.control import default_models_dir
 from slipmpc.control.proactive import INT8_ROLLOUT_FILE, SPLIT_FILES, variant_suffix
+from slipmpc.result_files import to_json, write_json
 
 STATE = ("lstm1_h", "lstm1_c", "lstm2_h", "lstm2_c", "last_tactile", "robot_state")
 
@@ -109,6 +112,7 @@ class Peers:
         self.lower = np.asarray(config["lower"], np.float32)
         self.upper = np.asarray(config["upper"], np.float32)
         self.rng = np.random.default_rng(config["seed"])
+        self.iterations: list[int] = []  # trust-constr's, per run
 
     def objective(self, w: np.ndarray) -> float:
         """‖ζ‖², each coordinate squared and summed."""
@@ -148,9 +152,12 @@ class Peers:
             warnings.simplefilter("ignore")
             # From w = 0 the objective's gradient is exactly zero (round() is flat and ζ² has
             # its minimum there), so trust-constr would stop at once; start from a small
-            # seeded perturbation instead, so that it runs its 20 iterations.
+            # seeded perturbation instead. maxiter 20 as the public code, with scipy's default
+            # tolerances (also the public code's), which end most runs before the 20th
+            # iteration: the iterations run are recorded (trust_constr_iterations).
             w0 = self.rng.normal(scale=0.01, size=18)
             res = minimize(f, w0, method="trust-constr", options={"maxiter": 20})
+        self.iterations.append(int(res.nit))
         w = res.x.reshape(3, 6)
         # No feasibility notion of its own (a penalty): None.
         return slipmpc.modulate(reference, w, self.basis), evaluations, self.objective(w), None
@@ -210,12 +217,16 @@ class Peers:
         return plan if np.all(p < self.cfg["threshold"]) else None
 
 
-def judge(peers: Peers, threshold: float, tactile, robot, plan, observed) -> tuple[bool, float]:
-    """Whether ``plan`` satisfies the constraints, and its mean predicted slip (float model)."""
+def judge(
+    peers: Peers, threshold: float, tactile, robot, plan, observed
+) -> tuple[bool, bool, float]:
+    """Whether ``plan`` satisfies the constraints (slip and bounds), whether it satisfies the
+    slip constraint alone, and its mean predicted slip (float model)."""
     p = peers.slip_fused(tactile, robot, plan)
     steps = np.diff(np.vstack([observed, plan]), axis=0)
     in_bounds = np.all(steps >= peers.lower - 1e-5) and np.all(steps <= peers.upper + 1e-5)
-    return bool(np.all(p < threshold) and in_bounds), float(p.mean())
+    slip_free = bool(np.all(p < threshold))
+    return slip_free and bool(in_bounds), slip_free, float(p.mean())
 
 
 def summary(
@@ -225,10 +236,13 @@ def summary(
     evals: list[int],
     slip: list[float],
     own: list[bool | None],
+    slip_ok: list[bool],
 ) -> dict:
     t = np.asarray(times)
     known = [(f, k) for f, k in zip(own, ok, strict=True) if f is not None]
     return {
+        # How many steps the percentiles come from: a p99 of a dozen is their maximum.
+        "n": len(times),
         "p50_ms": float(np.percentile(t, 50)),
         "p90_ms": float(np.percentile(t, 90)),
         "p99_ms": float(np.percentile(t, 99)),
@@ -236,6 +250,8 @@ def summary(
         # to predict less slip scores a larger objective; see objective_paired.
         "mean_objective": float(np.mean(objectives)),
         "constraints_satisfied": float(np.mean(ok)),
+        # The slip constraint alone (trust-constr's plans are not projected onto the bounds).
+        "slip_constraint_satisfied": float(np.mean(slip_ok)),
         "mean_evaluations": float(np.mean(evals)),
         "mean_predicted_slip": float(np.mean(slip)),
         # Slip-free by the model the method searched with (the int8 graph with --precision
@@ -351,27 +367,28 @@ def main() -> int:
     # Per method, per case: time (ms), objective, satisfied, evaluations, mean predicted slip,
     # and whether the plan was slip-free by the model the method searched with (None: no
     # such notion).
-    rows: dict[str, tuple[list, list, list, list, list, list]] = {}
+    rows: dict[str, tuple[list, list, list, list, list, list, list]] = {}
 
     def record(name: str, fn, case) -> None:
         tactile, robot, reference, observed = case
         t0 = time.perf_counter()
         plan, n, objective, own = fn(tactile, robot, reference, observed)
         elapsed = (time.perf_counter() - t0) * 1e3
-        t, o, s, e, p, f = rows.setdefault(name, ([], [], [], [], [], []))
-        ok, slip = judge(judge_peers, judge_threshold, tactile, robot, plan, observed)
+        t, o, s, e, p, f, sl = rows.setdefault(name, ([], [], [], [], [], [], []))
+        ok, slip_ok, slip = judge(judge_peers, judge_threshold, tactile, robot, plan, observed)
         t.append(elapsed)
         o.append(objective)
         s.append(ok)
         e.append(n)
         p.append(slip)
         f.append(own)
+        sl.append(slip_ok)
 
-    outside: list[float] = []
+    outside: dict[bool, list[float]] = {True: [], False: []}  # by r.optimised
 
     def rust(tactile, robot, reference, observed):
         r = ctl.step(tactile, robot, reference, observed)
-        outside.append((r.elapsed_ms - r.inference_ms) / r.elapsed_ms)
+        outside[r.optimised].append((r.elapsed_ms - r.inference_ms) / r.elapsed_ms)
         return r.plan, r.evaluations, r.rov, r.feasible
 
     def with_fast_path(peers: Peers, optimiser):
@@ -413,7 +430,37 @@ def main() -> int:
             if steps:
                 results[name][key] = summary(*([x[i] for i in steps] for x in row))
     results["objective_paired"] = {peer: paired(rows, peer) for peer in rows if peer != "rust_step"}
-    results["rust_share_outside_inference_median"] = float(np.median(outside))
+    # Per kind of step: on the fast path nearly all of the step is the one inference call, so
+    # pooled over all steps the median mostly says that.
+    pooled = outside[True] + outside[False]
+    results["rust_share_outside_inference_median"] = float(np.median(pooled))
+    for optimised, key in ((True, "optimised_steps"), (False, "fast_path_steps")):
+        if outside[optimised]:
+            share = float(np.median(outside[optimised]))
+            results[f"rust_share_outside_inference_median_{key}"] = share
+    results["trust_constr_iterations"] = {
+        "median": float(np.median(tc_peers.iterations)) if tc_peers.iterations else None,
+        "min": min(tc_peers.iterations, default=None),
+        "max": max(tc_peers.iterations, default=None),
+        "maxiter": 20,
+    }
+    # trust-constr runs on the first --peer-steps cases only: every method on those cases,
+    # for a like-for-like comparison with it.
+    same = range(args.peer_steps)
+    results["on_trust_constr_cases"] = {
+        name: {
+            "constraints_satisfied": float(np.mean([row[2][i] for i in same if i < len(row[2])])),
+            "slip_constraint_satisfied": float(
+                np.mean([row[6][i] for i in same if i < len(row[6])])
+            ),
+            "optimised_p50_ms": (
+                float(np.median(opt))
+                if (opt := [row[0][i] for i in same if i < len(row[0]) and row[3][i] > 1])
+                else None
+            ),
+        }
+        for name, row in rows.items()
+    }
     results["optimised_share"] = float(np.mean([n > 1 for n in rows["rust_step"][3]]))
     # Ratios of the optimised steps' p50 (over all steps the p50 falls among fast-path steps
     # or optimised ones depending on the share that optimised, and says little).
@@ -422,11 +469,12 @@ def main() -> int:
         peer_full = results[peer].get("optimised_steps")
         if peer != "rust_step" and rust_full and peer_full:
             results[f"speedup_optimised_p50_vs_{peer}"] = peer_full["p50_ms"] / rust_full["p50_ms"]
-    for name, (t, o, s, e, p, f) in rows.items():
+    for name, (t, o, s, e, p, f, sl) in rows.items():
         results[name]["cases"] = {
             "ms": t,
             "evaluations": e,
             "satisfied": s,
+            "slip_constraint_satisfied": sl,
             "objective": o,
             "predicted_slip": p,
             "feasible_by_search_model": f,
@@ -435,10 +483,9 @@ def main() -> int:
         k: ({kk: vv for kk, vv in v.items() if kk != "cases"} if isinstance(v, dict) else v)
         for k, v in results.items()
     }
-    print(json.dumps(summary_only, indent=1))
+    print(to_json(summary_only))
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(results, indent=1))
+        write_json(args.json, results)
     if args.plot:
         plot(results, args.plot)
     return 0
@@ -472,13 +519,28 @@ def plot(results: dict[str, Any], path: Path) -> None:
     ticks = [t for t in (2, 5, 10, 20, 50, 100, 200, 500, 1000) if t <= ax.get_xlim()[1]]
     ax.set_xticks(ticks, [str(t) for t in ticks])
     ax.legend(loc="lower right", fontsize=8)
+    # Satisfaction on all cases and on the cases trust-constr ran (the first --peer-steps),
+    # so that it is compared on the same cases as the others.
     names = list(labels)
+    y = np.arange(len(names))
+    same = results["on_trust_constr_cases"]
+    everything = [
+        100 * results[n]["constraints_satisfied"] if n != "trust_constr" else np.nan for n in names
+    ]
+    colours = [f"C{i}" for i in range(len(names))]
+    bx.barh(y - 0.2, everything, 0.4, color=colours, label=f"all {results['steps']} cases")
     bx.barh(
-        [labels[n] for n in names],
-        [100 * results[n]["constraints_satisfied"] for n in names],
-        color=[f"C{i}" for i in range(len(names))],
+        y + 0.2,
+        [100 * same[n]["constraints_satisfied"] for n in names],
+        0.4,
+        color=colours,
+        alpha=0.45,
+        hatch="//",
+        label=f"trust-constr's {results['trust_constr']['n']}",
     )
+    bx.set_yticks(y, [labels[n] for n in names])
     bx.invert_yaxis()
+    bx.legend(loc="lower right", fontsize=7)
     bx.set(xlabel="plans slip-free and inside the bounds (%)", xlim=(0, 100))
     bx.tick_params(axis="y", labelsize=8)
     cfg = results["config"]

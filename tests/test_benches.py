@@ -51,6 +51,11 @@ def test_bench_controller(tmp_path: Path) -> None:
             assert row["feasible_by_search_model"] is None
         else:
             assert 0 <= row["of_which_rejected_by_judge"] <= row["feasible_by_search_model"] <= 4
+        assert row["n"] == (2 if m == "trust_constr" else 4)
+        assert row["constraints_satisfied"] <= row["slip_constraint_satisfied"] <= 1.0
+    assert set(d["on_trust_constr_cases"]) == set(methods)
+    it = d["trust_constr_iterations"]
+    assert it["min"] is None or 1 <= it["min"] <= it["median"] <= it["max"] <= it["maxiter"]
     # Same cases, same fast-path graph, same populations: the CEM peers spend exactly the
     # Rust step's evaluation budget.
     assert d["numpy_cem"]["mean_evaluations"] == d["rust_step"]["mean_evaluations"]

@@ -7,13 +7,18 @@ loop, on Table 1's conditions (test objects × TM-1/2/3 × trapezoid/cubic/quint
 ``0..repeats-1``; 135 trials per row at the default 5 repeats), and writes per row the mean
 RTS, MOR and DRT, the share of trials with RTS = 0, the controller time of the steps that
 optimised and of those that took the fast path (p50/p99, ms) and of all steps (mean, ms), the
-per-trial RTS, and the mean RTS difference to the default row on the same trials with a
-paired bootstrap 95 % interval (most trials have RTS 0, so a few trials move a row's mean:
-the interval says which differences are real).
+per-trial RTS, and the mean RTS difference to the default row on the same trials with two
+paired bootstrap 95 % intervals (most trials have RTS 0, so a few trials move a row's mean:
+the intervals say which differences are real). One resamples trials; the other resamples
+the 27 conditions (object × motion × profile) with all their seeds, for trials of one
+condition are not independent of each other. A difference is taken as real when neither
+interval holds 0.
 
     python docs/analysis/optimiser_budget_probe.py --out docs/results/tuning/budget_probe.json
     python docs/analysis/optimiser_budget_probe.py --repeats 15 --row "paper int8, 48 × 2" \
         --out docs/results/tuning/budget_probe_r15.json       # a few rows, tighter intervals
+    python docs/analysis/optimiser_budget_probe.py --reanalyse docs/results/tuning/*.json
+        # recompute the intervals of written files from their per-trial RTS
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ import numpy as np
 from slipmpc.control.factory import ControllerSettings
 from slipmpc.eval.parallel import Job, run_jobs
 from slipmpc.eval.runner import TrialSpec
+from slipmpc.result_files import write_json
 from slipmpc.sim.objects import TEST_OBJECTS
 from slipmpc.sim.trajectories import MOTIONS, PROFILES
 
@@ -76,22 +82,57 @@ def _rts_by_trial(results: list, tag: str) -> dict[str, int]:
 def _paired_rts_diff(
     rts: dict[str, int], base: dict[str, int], draws: int = 10_000
 ) -> dict[str, float]:
-    """Mean RTS difference to ``base`` over the same trials, with a paired bootstrap 95 % CI
-    (resampling conditions, so the trial-to-trial spread the two rows share cancels)."""
+    """Mean RTS difference to ``base`` over the same trials (paired: the spread the two rows
+    share cancels), with bootstrap 95 % intervals resampling trials (``rts_diff_ci95_*``)
+    and resampling conditions with all their seeds (``rts_diff_ci95_*_conditions``)."""
     keys = sorted(rts.keys() & base.keys())
     d = np.array([rts[k] - base[k] for k in keys], float)
-    idx = np.random.default_rng(0).integers(0, d.size, (draws, d.size))
+    rng = np.random.default_rng(0)
+    idx = rng.integers(0, d.size, (draws, d.size))
     lo, hi = np.percentile(d[idx].mean(axis=1), [2.5, 97.5])
+    # Keys are object/motion/profile/seed: a condition is all but the seed.
+    conditions = sorted({k.rsplit("/", 1)[0] for k in keys})
+    index = {c: i for i, c in enumerate(conditions)}
+    of = np.array([index[k.rsplit("/", 1)[0]] for k in keys])
+    total = np.bincount(of, weights=d, minlength=len(conditions))
+    count = np.bincount(of, minlength=len(conditions)).astype(float)
+    pick = rng.integers(0, len(conditions), (draws, len(conditions)))
+    means = total[pick].sum(axis=1) / count[pick].sum(axis=1)
+    clo, chi = np.percentile(means, [2.5, 97.5])
     return {
         "rts_diff_vs_default": float(d.mean()),
         "rts_diff_ci95_lo": float(lo),
         "rts_diff_ci95_hi": float(hi),
+        "rts_diff_ci95_lo_conditions": float(clo),
+        "rts_diff_ci95_hi_conditions": float(chi),
+        "conditions": len(conditions),
     }
+
+
+def reanalyse(path: str) -> None:
+    """Recompute the intervals of a written file from its rows' per-trial RTS."""
+    with open(path) as f:
+        out = json.load(f)
+    keys = out["trial_keys"]
+    default = next(iter(BUDGETS))
+    base = dict(zip(keys, out[default]["rts_per_trial"], strict=True))
+    for tag, row in out.items():
+        if isinstance(row, dict) and "rts_diff_vs_default" in row:
+            rts = dict(zip(keys, row["rts_per_trial"], strict=True))
+            row.update(_paired_rts_diff(rts, base))
+            print(
+                f"{path}: {tag}: {row['rts_diff_vs_default']:+.2f} "
+                f"trials [{row['rts_diff_ci95_lo']:+.2f}, {row['rts_diff_ci95_hi']:+.2f}] "
+                f"conditions [{row['rts_diff_ci95_lo_conditions']:+.2f}, "
+                f"{row['rts_diff_ci95_hi_conditions']:+.2f}]"
+            )
+    write_json(path, out)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", required=True)
+    ap.add_argument("--out")
+    ap.add_argument("--reanalyse", nargs="+", metavar="FILE", help="recompute intervals, no runs")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument(
@@ -101,6 +142,12 @@ def main() -> None:
         help="run only these rows (repeatable; the default row and open loop always run) [all]",
     )
     args = ap.parse_args()
+    if args.reanalyse:
+        for path in args.reanalyse:
+            reanalyse(path)
+        return
+    if args.out is None:
+        ap.error("--out is required (or --reanalyse FILE ...)")
     default = next(iter(BUDGETS))
     tags = [default, *(args.row or list(BUDGETS)[1:])]
     specs = [
@@ -163,8 +210,7 @@ def main() -> None:
             f"{tag:26s} "
             + " ".join(f"{k} {v:.2f}" for k, v in row.items() if not isinstance(v, list))
         )
-    with open(args.out, "w") as f:
-        json.dump(out, f, indent=1)
+    write_json(args.out, out)
 
 
 if __name__ == "__main__":
