@@ -152,9 +152,10 @@ class Peers:
             warnings.simplefilter("ignore")
             # From w = 0 the objective's gradient is exactly zero (round() is flat and ζ² has
             # its minimum there), so trust-constr would stop at once; start from a small
-            # seeded perturbation instead. maxiter 20 as the public code, with scipy's default
-            # tolerances (also the public code's), which end most runs before the 20th
-            # iteration: the iterations run are recorded (trust_constr_iterations).
+            # seeded perturbation instead. maxiter 20 (the public code's 20 iterations) with
+            # scipy's default tolerances, which end most runs before the 20th iteration (the
+            # issue's ≈220 evaluations per step saw the same): the iterations run are recorded
+            # (trust_constr_iterations).
             w0 = self.rng.normal(scale=0.01, size=18)
             res = minimize(f, w0, method="trust-constr", options={"maxiter": 20})
         self.iterations.append(int(res.nit))
