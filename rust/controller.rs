@@ -135,6 +135,7 @@ impl<M: ContextualSlipModel> ProactiveController<M> {
         self.model.set_context(tactile_context, robot_context)?;
         let plan = self.optimiser.projected_reference(reference, &observed)?;
         self.model.evaluate_one(&plan, &mut self.slip)?;
+        crate::optimiser::ensure_probabilities(&self.slip)?;
         let fast_inference = inference.elapsed();
         let threshold = self.optimiser.config().threshold;
         if self.slip.iter().all(|&p| f64::from(p) < threshold) {

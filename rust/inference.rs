@@ -85,6 +85,49 @@ fn session_builder(env: &Environment, threads: usize) -> ort::Result<SessionBuil
         .with_inter_op_spinning(false)?)
 }
 
+/// One axis of a model input as the contract fixes it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Axis {
+    /// A batch axis: must be dynamic.
+    Batch,
+    /// A fixed size (a dynamic axis is accepted too).
+    Size(usize),
+}
+
+impl std::fmt::Display for Axis {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Batch => f.write_str("batch (dynamic)"),
+            Self::Size(n) => write!(f, "{n}"),
+        }
+    }
+}
+
+/// The contract's context inputs: `tactile_context` [B, 10, 48], `robot_context` [B, 10, 6].
+fn expect_context_inputs(model: &OnnxModel) -> Result<()> {
+    use Axis::{Batch, Size};
+    model.expect_shape(
+        "tactile_context",
+        &[Batch, Size(CONTEXT), Size(TACTILE_DIM)],
+    )?;
+    model.expect_shape("robot_context", &[Batch, Size(CONTEXT), Size(TWIST_DIM)])
+}
+
+/// The contract's `actions` input [B, horizon, 6] (after the horizon's own, clearer check).
+fn expect_actions_input(model: &OnnxModel, horizon: usize) -> Result<()> {
+    model.expect_dim("actions", 1, horizon, "horizon")?;
+    model.expect_shape(
+        "actions",
+        &[Axis::Batch, Axis::Size(horizon), Axis::Size(TWIST_DIM)],
+    )
+}
+
+/// The classifier's input `tactile` [B, T, 48].
+fn expect_classifier_input(model: &OnnxModel) -> Result<()> {
+    use Axis::{Batch, Size};
+    model.expect_shape("tactile", &[Batch, Batch, Size(TACTILE_DIM)])
+}
+
 /// One ONNX session whose input and output names were checked against what we feed it.
 #[derive(Debug)]
 pub struct OnnxModel {
@@ -188,6 +231,49 @@ impl OnnxModel {
             )),
             _ => Ok(()),
         }
+    }
+
+    /// Fails with [`SlipMpcError::Model`] unless input `name` has the contract's rank and
+    /// static sizes, and a dynamic axis where the contract has a batch (a graph exported with
+    /// a fixed batch would load, then fail on the first step that optimises). Inputs without
+    /// shape information pass.
+    pub fn expect_shape(&self, name: &str, axes: &[Axis]) -> Result<()> {
+        let Some(shape) = self
+            .session
+            .inputs()
+            .iter()
+            .find(|i| i.name() == name)
+            .and_then(|i| i.dtype().tensor_shape().map(|s| s.to_vec()))
+        else {
+            return Ok(());
+        };
+        let fits = shape.len() == axes.len()
+            && shape.iter().zip(axes).all(|(&d, axis)| match axis {
+                Axis::Batch => d <= 0,
+                Axis::Size(n) => d <= 0 || usize::try_from(d) == Ok(*n),
+            });
+        if fits {
+            return Ok(());
+        }
+        let expected: Vec<String> = axes.iter().map(ToString::to_string).collect();
+        let got: Vec<String> = shape
+            .iter()
+            .map(|&d| {
+                if d > 0 {
+                    d.to_string()
+                } else {
+                    "dynamic".to_owned()
+                }
+            })
+            .collect();
+        Err(SlipMpcError::Model {
+            path: self.path.display().to_string(),
+            reason: format!(
+                "input {name} has shape [{}], expected [{}]",
+                got.join(", "),
+                expected.join(", ")
+            ),
+        })
     }
 
     /// Runs the session on float32 inputs `(shape, data)` in input order and copies the
@@ -314,8 +400,9 @@ impl SplitSlipModel {
             &["tactile_pred", "slip_prob"],
             threads,
         )?;
-        rollout.expect_dim("actions", 1, horizon, "horizon")?;
         encode.expect_dim("tactile_context", 1, CONTEXT, "context")?;
+        expect_context_inputs(&encode)?;
+        expect_actions_input(&rollout, horizon)?;
         // State sizes: read from the encoder's outputs (hidden size is a model choice).
         let mut state_dims = Vec::with_capacity(STATE_NAMES.len());
         for name in STATE_NAMES {
@@ -330,7 +417,10 @@ impl SplitSlipModel {
                     path: encode.path().display().to_string(),
                     reason: format!("output {name} has no static last dimension"),
                 })?;
-            state_dims.push(dim as usize);
+            let dim = dim as usize;
+            // The rollout must take the encoder's state: graphs of two exports do not fit.
+            rollout.expect_shape(name, &[Axis::Batch, Axis::Size(dim)])?;
+            state_dims.push(dim);
         }
         Ok(Self {
             state: state_dims.iter().map(|&d| vec![0.0; d]).collect(),
@@ -356,7 +446,8 @@ impl SplitSlipModel {
             &["tactile_pred", "slip_prob"],
             threads,
         )?;
-        model.expect_dim("actions", 1, self.horizon, "horizon")?;
+        expect_context_inputs(&model)?;
+        expect_actions_input(&model, self.horizon)?;
         self.fused = Some(model);
         Ok(self)
     }
@@ -485,11 +576,14 @@ impl ContractSlipModel {
             &["tactile_pred"],
             threads,
         )?;
-        actp.expect_dim("actions", 1, horizon, "horizon")?;
         actp.expect_dim("tactile_context", 1, CONTEXT, "context")?;
+        expect_context_inputs(&actp)?;
+        expect_actions_input(&actp, horizon)?;
+        let classifier = OnnxModel::load(env, classifier, &["tactile"], &["slip_prob"], threads)?;
+        expect_classifier_input(&classifier)?;
         Ok(Self {
             actp,
-            classifier: OnnxModel::load(env, classifier, &["tactile"], &["slip_prob"], threads)?,
+            classifier,
             horizon,
             tactile: Vec::new(),
             robot: Vec::new(),
@@ -586,8 +680,10 @@ impl ReactiveSlipModel {
         horizon: usize,
         threads: usize,
     ) -> Result<Self> {
+        let classifier = OnnxModel::load(env, classifier, &["tactile"], &["slip_prob"], threads)?;
+        expect_classifier_input(&classifier)?;
         Ok(Self {
-            classifier: OnnxModel::load(env, classifier, &["tactile"], &["slip_prob"], threads)?,
+            classifier,
             horizon,
             slip_now: 0.0,
             current: [0.0; 6],

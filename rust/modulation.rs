@@ -5,8 +5,8 @@
 //! `Ẋᵢ = S⁻¹(S(Ẋᵢʳᵉᶠ) + ζᵢᵈ)`, with `S` the map of [`crate::spherical`].
 //!
 //! The executed twist is formed as `Ẋʳᵉᶠ + (S⁻¹(S(Ẋʳᵉᶠ) + ζ) − S⁻¹(S(Ẋʳᵉᶠ)))`: the same
-//! quantity up to rounding, but exactly the reference when `w = 0`, so an unmodified plan is
-//! executed bit for bit.
+//! quantity up to rounding, but exactly the reference's values when `w = 0` (a −0.0 comes back
+//! as +0.0, since −0.0 + 0.0 = +0.0), so an unmodified plan is executed as it was.
 //!
 //! All buffers are row-major: a reference is `[c][6]`, a weight matrix `[n][6]`, a batch of
 //! `N` candidates `[N][n][6]` → `[N][c][6]`.
@@ -133,9 +133,10 @@ impl<T: Real> Modulator<T> {
         Ok(self.residual_norm_sq_unchecked(weights))
     }
 
-    /// [`Self::residual_norm_sq`] for a weight matrix whose length the caller has checked.
+    /// [`Self::residual_norm_sq`] for a weight matrix whose length the caller has checked
+    /// (crate-internal: a short slice would index out of bounds).
     #[inline]
-    pub fn residual_norm_sq_unchecked(&self, weights: &[T]) -> T {
+    pub(crate) fn residual_norm_sq_unchecked(&self, weights: &[T]) -> T {
         let n = self.n_basis;
         let mut total = T::ZERO;
         for a in 0..n {

@@ -496,13 +496,7 @@ impl Optimiser {
         self.bounds.project_batch_in_place(plans, c, observed)?;
         let slip = &mut self.slip[..count * c];
         evaluator.evaluate(plans, count, slip)?;
-        if let Some(index) = slip.iter().position(|p| !p.is_finite()) {
-            return Err(SlipMpcError::NonFinite {
-                what: "predicted slip probability".to_owned(),
-                index,
-                value: format!("{:?}", slip[index]),
-            });
-        }
+        ensure_probabilities(slip)?;
         let threshold = self.config.threshold;
         self.scores.clear();
         for (p, w) in slip.chunks_exact(c).zip(weights.chunks_exact(wl)) {
@@ -602,6 +596,32 @@ fn sample_coloured(
             let i = k * TWIST_DIM + j;
             out[i] = (mean[i] + std[i] * x) as f32;
         }
+    }
+}
+
+/// Fails unless every predicted slip probability is finite and in [0, 1]: a graph that
+/// returns logits (its last sigmoid dropped) would otherwise decide feasibility on garbage.
+pub fn ensure_probabilities(slip: &[f32]) -> Result<()> {
+    if let Some(index) = slip.iter().position(|p| !p.is_finite()) {
+        return Err(SlipMpcError::NonFinite {
+            what: "predicted slip probability".to_owned(),
+            index,
+            value: format!("{:?}", slip[index]),
+        });
+    }
+    // A little slack for rounding in quantised graphs.
+    match slip
+        .iter()
+        .position(|&p| !(-1e-5..=1.0 + 1e-5).contains(&p))
+    {
+        None => Ok(()),
+        Some(index) => Err(SlipMpcError::Runtime {
+            reason: format!(
+                "the slip model returned {} at flat index {index}, not a probability in [0, 1] \
+                 (does its graph end in a sigmoid?)",
+                slip[index]
+            ),
+        }),
     }
 }
 

@@ -81,8 +81,9 @@ impl<T: Real> AccelerationBounds<T> {
         horizon: usize,
         observed: &[T; 6],
     ) -> Result<usize> {
-        let tl = horizon * TWIST_DIM;
-        if horizon == 0 || !trajectories.len().is_multiple_of(tl) {
+        // Checked: a huge horizon would wrap to a zero chunk length and panic below.
+        let tl = horizon.checked_mul(TWIST_DIM).unwrap_or(0);
+        if tl == 0 || !trajectories.len().is_multiple_of(tl) {
             return Err(SlipMpcError::shape(
                 "trajectories",
                 format!("[N, {horizon}, 6]"),

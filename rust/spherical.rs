@@ -17,7 +17,7 @@
 //! The inverse accepts any `ρ`, including negative values (which point the other way): the
 //! modulation adds unconstrained residuals to `ρ`, and the map stays smooth through zero.
 
-use crate::error::{Result, SlipMpcError, ensure_rows};
+use crate::error::{Result, SlipMpcError, ensure_finite, ensure_rows};
 use crate::{Real, TWIST_DIM};
 
 /// `(x, y, z)` → `(ρ, θ, φ)` with the crate's convention at ρ = 0.
@@ -84,6 +84,8 @@ fn map_rows<T: Real>(
     f: impl Fn(&[T; 6]) -> [T; 6],
 ) -> Result<()> {
     ensure_rows(what, input.len(), TWIST_DIM)?;
+    // A NaN next to zeros would map to a zero vector without a trace.
+    ensure_finite(what, input)?;
     if out.len() != input.len() {
         return Err(SlipMpcError::shape(
             "output buffer",

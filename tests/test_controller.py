@@ -242,6 +242,92 @@ def test_step_reads_any_memory_layout(models: Path):
     assert (got.optimised, got.feasible) == (want.optimised, want.feasible)
 
 
+def _edit_graph(src: Path, dst: Path, edit) -> None:
+    import onnx
+
+    model = onnx.load(str(src))
+    edit(model)
+    onnx.save(model, str(dst))
+
+
+def _split_dir(models: Path, out: Path) -> Path:
+    out.mkdir(exist_ok=True)
+    for name in ("actp_encode.onnx", "actp_rollout_slip.onnx"):
+        shutil.copy(models / name, out / name)
+    return out
+
+
+def test_graphs_of_different_exports_are_not_combined(models: Path, tmp_path: Path):
+    # An encoder of one export fed another's rollout, and the threshold came from the latter.
+    other = tmp_path / "other"
+    export_random(other, hidden=32, seed=4)
+    mixed = _split_dir(models, tmp_path / "mixed")
+    shutil.copy(other / "actp_rollout_slip.onnx", mixed / "actp_rollout_slip.onnx")
+    with pytest.raises(ModelFileError, match=r"come from different exports \(model ids "):
+        ProactiveController.from_pretrained(mixed)
+    # So is a stale fused graph, which the fp32 fast path would check the reference with.
+    shutil.copy(models / "actp_rollout_slip.onnx", mixed / "actp_rollout_slip.onnx")
+    shutil.copy(other / "actp_slip.onnx", mixed / "actp_slip.onnx")
+    with pytest.raises(ModelFileError, match=r"actp_slip\.onnx: "):
+        ProactiveController.from_pretrained(mixed)
+    (mixed / "actp_slip.onnx").unlink()
+    ctl = ProactiveController.from_pretrained(mixed)
+    assert [p.name for p in ctl.models] == ["actp_encode.onnx", "actp_rollout_slip.onnx"]
+    assert len(ProactiveController.from_pretrained(models).models) == 3  # + actp_slip.onnx
+
+
+def test_export_removes_the_graphs_it_makes_stale(tmp_path: Path):
+    out = tmp_path / "m"
+    export_random(out, hidden=32, seed=3)
+    (out / "actp_rollout_slip_int8.onnx").write_bytes(b"an int8 graph of earlier models")
+    from slipmpc.models.export import export_models, random_models
+
+    actp, clf = random_models(32, 5)
+    report = export_models(actp, clf, out, extras=False)
+    stale = ["actp_rollout_slip_int8.onnx", "actp_encode.onnx", "actp_rollout_slip.onnx"]
+    stale += ["actp_rollout.onnx", "actp_slip.onnx"]
+    assert sorted(report["removed_stale"]) == sorted(stale)
+    assert sorted(p.name for p in out.glob("*.onnx")) == ["actp.onnx", "slip_classifier.onnx"]
+    assert ProactiveController.from_pretrained(out).mode == "contract"  # the new models
+
+
+def test_a_graph_with_a_fixed_batch_is_rejected_at_load(models: Path, tmp_path: Path):
+    # It loaded, and failed on the first step that optimised (a batch of candidates).
+    d = _split_dir(models, tmp_path / "fixed")
+
+    def fix_batch(model) -> None:
+        for i in model.graph.input:
+            if i.name == "actions":
+                i.type.tensor_type.shape.dim[0].dim_value = 1
+
+    _edit_graph(d / "actp_rollout_slip.onnx", d / "actp_rollout_slip.onnx", fix_batch)
+    with pytest.raises(
+        ModelFileError, match=r"input actions has shape \[1, 10, 6\], expected \[batch"
+    ):
+        ProactiveController.from_pretrained(d)
+
+
+def test_a_graph_whose_output_is_not_a_probability_is_an_error(models: Path, tmp_path: Path):
+    # A graph returning logits (slip_prob 2.1, 2.3, ..., -0.7) had them taken as probabilities.
+    import onnx
+    from onnx import helper, numpy_helper
+
+    d = _split_dir(models, tmp_path / "logits")
+
+    def shift_output(model) -> None:  # slip_prob = sigmoid(x) + 1.5, outside [0, 1]
+        for node in model.graph.node:
+            if node.output[0] == "slip_prob":
+                node.output[0] = "sigmoid_out"
+        model.graph.initializer.append(numpy_helper.from_array(np.float32(1.5), "offset"))
+        model.graph.node.append(helper.make_node("Add", ["sigmoid_out", "offset"], ["slip_prob"]))
+        onnx.checker.check_model(model)
+
+    _edit_graph(d / "actp_rollout_slip.onnx", d / "actp_rollout_slip.onnx", shift_output)
+    ctl = ProactiveController.from_pretrained(d)
+    with pytest.raises(OnnxRuntimeError, match=r"returned \d\.\d+ at flat index 0, not a probab"):
+        ctl.step(*inputs())
+
+
 def test_missing_and_malformed_models(models: Path, tmp_path: Path, monkeypatch):
     with pytest.raises(ModelFileError, match="does not exist"):
         ProactiveController.from_pretrained(tmp_path / "nope")

@@ -191,7 +191,7 @@ def test_bad_inputs(env: SlipEnv) -> None:
         env.step([0.0, float("nan"), 0, 0, 0, 0])
     with pytest.raises(EnvError, match=r"shape \(6,\)"):
         env.step(np.zeros(3))
-    with pytest.raises(EnvError, match="6 numbers"):
+    with pytest.raises(EnvError, match="6 real numbers"):
         env.step("fast")
     with pytest.raises(EnvError, match="Cartesian limits"):
         env.step([3.0, 0, 0, 0, 0, 0])
@@ -213,3 +213,25 @@ def test_bad_inputs(env: SlipEnv) -> None:
         env.reset("Kleenex", reference=np.zeros((5, 3)))
     with pytest.raises(EnvError, match="multiple"):
         EnvConfig(control_period=0.051)
+
+
+def test_bad_inputs_found_by_review(env: SlipEnv) -> None:
+    env.reset("Kleenex", seed=0)
+    before = (env.object, env.reference.copy())
+    # A NaN yaw failed in the IK (LinAlgError) after the environment had switched trials.
+    for yaw in (float("nan"), float("inf"), "0.1"):
+        with pytest.raises(EnvError, match="yaw must be a finite angle"):
+            env.reset("Domino", motion="tm2", yaw=yaw)  # type: ignore[arg-type]
+    assert env.object is before[0]
+    np.testing.assert_array_equal(env.reference, before[1])
+    for key in ("yaw", "approach_height"):
+        with pytest.raises(EnvError, match=f"EnvConfig.{key} must be a finite number"):
+            EnvConfig(**{key: float("nan")})
+    # A complex twist lost its imaginary part with a warning only.
+    with pytest.raises(EnvError, match="6 real numbers"):
+        env.step(np.zeros(6, dtype=complex))
+    # numpy scalars are forces (they were "not a number").
+    obs = env.reset("Kleenex", grip_force=np.float32(6.0))
+    assert obs.grip_force == pytest.approx(6.0, abs=0.5)
+    with pytest.raises(GripperError, match="must be a number"):
+        env.reset("Kleenex", grip_force=np.True_)

@@ -126,7 +126,10 @@ class StepResult:
     @property
     def feasible(self) -> bool: ...
     @property
-    def optimised(self) -> bool: ...
+    def optimised(self) -> bool:
+        """False on the fast path: the reference, projected onto the acceleration bounds
+        (which leaves it unchanged unless the observed twist is more than a bound away from
+        it), was predicted slip-free and is the plan."""
     @property
     def elapsed_ms(self) -> float: ...
     @property

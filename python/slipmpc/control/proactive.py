@@ -19,6 +19,10 @@ VARIANTS = ("", "small")
 """Model variants: ``""`` the paper-size models, ``"small"`` the ``*_small.onnx`` ones."""
 INT8_ROLLOUT_FILE = "actp_rollout_slip{suffix}_int8.onnx"
 """The int8 rollout + classifier graph, written by ``slipmpc quantize``."""
+EXTRA_FILES = (*SPLIT_FILES, "actp_rollout{suffix}.onnx", "actp_slip{suffix}.onnx")
+"""Graphs ``slipmpc export`` writes beside the contract ones unless ``--no-extras``."""
+MODEL_ID_KEY = "slipmpc_model_id"
+"""ONNX metadata key: a hash of the weights every graph of one export was made from."""
 PRECISIONS = ("fp32", "int8")
 """Rollout graph precisions: ``fp32`` (``actp_rollout_slip{suffix}.onnx``) or ``int8``
 (:data:`INT8_ROLLOUT_FILE`)."""
@@ -38,7 +42,8 @@ def int8_rollout(root: Path, variant: str = "") -> Path:
         present = sorted(p.name for p in root.glob("*.onnx")) if root.is_dir() else []
         raise ModelFileError(
             f"precision 'int8' needs {path.name} in {str(root)!r} (write it with `slipmpc "
-            f"quantize --models {root}`); found: {present or 'none'}"
+            f"quantize --models {root}{' --variant ' + variant if variant else ''}`); found: "
+            f"{present or 'none'}"
         )
     return path
 
@@ -82,6 +87,36 @@ THRESHOLD_KEY = "slip_threshold_recall90"
 """ONNX metadata key of the operating threshold calibrated on validation data at training."""
 
 
+def model_metadata(model: Path) -> dict[str, str]:
+    """The ``metadata_props`` of an ONNX file (ModelFileError if onnxruntime cannot read it)."""
+    import onnxruntime as ort
+
+    options = ort.SessionOptions()
+    options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_DISABLE_ALL
+    try:
+        session = ort.InferenceSession(str(model), options, providers=["CPUExecutionProvider"])
+    except Exception as e:  # onnxruntime raises several types for unreadable files
+        raise ModelFileError(f"model {model}: ONNX Runtime cannot load it: {e}") from e
+    return dict(session.get_modelmeta().custom_metadata_map)
+
+
+def ensure_one_export(models: list[Path]) -> None:
+    """ModelFileError unless ``models`` carry the same :data:`MODEL_ID_KEY` (graphs written
+    before the key existed carry none; if none of them does, there is nothing to compare).
+
+    A directory can hold graphs of two exports: an int8 graph quantised from earlier models,
+    split graphs left by an export with more extras. Combined, the encoder's state would feed
+    another model's rollout, and the threshold would come from the wrong one."""
+    ids = {m: model_metadata(m).get(MODEL_ID_KEY) for m in models}
+    if len(set(ids.values())) > 1:
+        listed = ", ".join(f"{m.name}: {i or 'none'}" for m, i in ids.items())
+        raise ModelFileError(
+            f"the model files in {str(models[0].parent)!r} come from different exports "
+            f"(model ids {listed}); export them again into one directory (`slipmpc export`, "
+            "then `slipmpc quantize` for int8)"
+        )
+
+
 def slip_threshold(model: Path) -> float | None:
     """The calibrated slip threshold stored in ``model``'s metadata, if any.
 
@@ -89,13 +124,7 @@ def slip_threshold(model: Path) -> float | None:
     validation split reaches 0.9 (the conservative operating point the paper asks for);
     ``from_pretrained`` uses it unless ``threshold=`` is given.
     """
-    import onnxruntime as ort
-
-    try:
-        meta = ort.InferenceSession(str(model), providers=["CPUExecutionProvider"]).get_modelmeta()
-    except Exception as e:  # onnxruntime raises several types for unreadable files
-        raise ModelFileError(f"model {model}: onnxruntime cannot read it: {e}") from e
-    value = meta.custom_metadata_map.get(THRESHOLD_KEY)
+    value = model_metadata(model).get(THRESHOLD_KEY)
     if value is None:
         return None
     try:
@@ -128,10 +157,11 @@ class ProactiveController:
     Create it with :meth:`from_pretrained`.
     """
 
-    def __init__(self, core: ControllerCore, models: tuple[Path, Path]) -> None:
+    def __init__(self, core: ControllerCore, models: tuple[Path, ...]) -> None:
         self._core = core
         self.models = models
-        """The two model files in use."""
+        """The model files in use: the two the search runs, then the fused graph when the
+        fp32 fast path checks the reference with it."""
 
     @classmethod
     def from_pretrained(
@@ -177,6 +207,8 @@ class ProactiveController:
             # The fast path then checks the reference with encode + the int8 rollout at batch
             # 1, which is faster than the float fused graph.
             second, fused = int8_rollout(root, variant), None
+        use_fused = mode == "split" and fused is not None and fused.is_file()
+        ensure_one_export([first, second, *([fused] if use_fused and fused else [])])
         config = with_calibrated_threshold(config, second)
         core = ControllerCore(
             str(onnxruntime_library()),
@@ -185,9 +217,9 @@ class ProactiveController:
             str(second),
             threads,
             config,
-            str(fused) if mode == "split" and fused is not None and fused.is_file() else None,
+            str(fused) if use_fused and fused is not None else None,
         )
-        return cls(core, (first, second))
+        return cls(core, (first, second, *([fused] if use_fused and fused else [])))
 
     @property
     def mode(self) -> str:

@@ -62,7 +62,8 @@ class TrialSpec:
         motion: ``tm1`` | ``tm2`` | ``tm3`` (``TM-1`` etc. accepted).
         profile: ``trapezoid`` | ``cubic`` | ``quintic``.
         start, goal: TCP start and goal positions, m, base frame.
-        seed: seeds the sensor noise/offset and the controller's sampler reset.
+        seed: seeds the sensor noise and offset (the controllers re-seed their own sampler from
+            their config on every reset, so repeats differ only through the sensor).
     """
 
     object: str | ObjectSpec = "Domino"

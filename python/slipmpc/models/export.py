@@ -17,6 +17,7 @@ All graphs take raw sensor units (normalisation is inside) and are checked with
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import warnings
 from collections.abc import Sequence
@@ -28,6 +29,7 @@ import torch
 from torch import Tensor, nn
 
 from slipmpc import InputError
+from slipmpc.control.proactive import EXTRA_FILES, INT8_ROLLOUT_FILE, MODEL_ID_KEY
 
 from .actp import ACTP, ACTPConfig, ACTPEncode, ACTPRollout
 from .checkpoint import load_model
@@ -103,6 +105,17 @@ def _example_inputs(actp: ACTP, batch: int, rng: np.random.Generator) -> dict[st
     }
 
 
+def model_id(actp: ACTP, classifier: SlipClassifier) -> str:
+    """A hash of both models' weights and buffers: every graph exported from them carries it
+    (:data:`MODEL_ID_KEY`), so that graphs of different exports are not combined at load."""
+    h = hashlib.sha256()
+    for module in (actp, classifier):
+        for name, t in sorted(module.state_dict().items()):
+            h.update(name.encode())
+            h.update(t.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()[:16]
+
+
 def model_metadata(actp: ACTP, classifier: SlipClassifier, extra: dict | None = None) -> dict:
     """metadata_props written into every graph."""
     return {
@@ -151,7 +164,14 @@ def export_models(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     actp, classifier = actp.eval().cpu(), classifier.eval().cpu()
-    md = model_metadata(actp, classifier, meta)
+    ident = model_id(actp, classifier)
+    md = model_metadata(actp, classifier, {**(meta or {}), MODEL_ID_KEY: ident})
+    # Graphs of an earlier export that this one does not rewrite would no longer match it:
+    # the int8 graph always (`slipmpc quantize` writes it anew), the extras without --extras.
+    stale = [INT8_ROLLOUT_FILE] + ([] if extras else list(EXTRA_FILES))
+    removed = [p.name for p in (out / n.format(suffix=suffix) for n in stale) if p.is_file()]
+    for name in removed:
+        (out / name).unlink()
     rng = np.random.default_rng(0)
     ex = {k: torch.from_numpy(v) for k, v in _example_inputs(actp, 2, rng).items()}
     args3 = (ex["tactile_context"], ex["robot_context"], ex["actions"])
@@ -210,6 +230,8 @@ def export_models(
         "parity": parity,
         "max_abs_err": worst,
         "opset": OPSET,
+        "model_id": md[MODEL_ID_KEY],
+        "removed_stale": removed,
     }
     if worst > PARITY_TOL:
         raise AssertionError(f"ONNX/torch parity {worst:.3g} exceeds {PARITY_TOL}: {parity}")

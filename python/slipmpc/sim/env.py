@@ -16,6 +16,7 @@ Each :meth:`SlipEnv.step` executes one control period (default 50 ms = 25 physic
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass, field
 
 import mujoco
@@ -91,6 +92,10 @@ class EnvConfig:
             v = getattr(self, key)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0.0):
                 raise EnvError(f"EnvConfig.{key} must be a finite number > 0, got {v!r}")
+        for key in ("approach_height", "yaw"):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not (isinstance(v, int | float) and math.isfinite(v)):
+                raise EnvError(f"EnvConfig.{key} must be a finite number, got {v!r}")
         n = self.control_period / self.timestep
         if abs(n - round(n)) > 1e-6 or round(n) < 1:
             raise EnvError(
@@ -151,8 +156,11 @@ def hand_rotation(yaw: float) -> NDArray[np.float64]:
 
 
 def _check_twist(twist: object) -> NDArray[np.float64]:
+    raw = np.asarray(twist)
+    if raw.dtype.kind not in "fiu":  # complex would lose its imaginary part, bools pass as 0/1
+        raise EnvError(f"twist must be 6 real numbers [vx, vy, vz, wx, wy, wz], got {twist!r}")
     try:
-        a = np.asarray(twist, dtype=np.float64)
+        a = np.asarray(raw, dtype=np.float64)
     except (TypeError, ValueError):
         raise EnvError(f"twist must be 6 numbers [vx, vy, vz, wx, wy, wz], got {twist!r}") from None
     if a.shape != (6,):
@@ -281,6 +289,12 @@ class SlipEnv:
         p_start = np.asarray(start, dtype=np.float64)
         if p_start.shape != (3,) or not np.all(np.isfinite(p_start)):
             raise EnvError(f"start must be a finite [x, y, z] in m, got {start!r}")
+        # Checked before any state changes: a NaN yaw failed deep in the IK (LinAlgError) with
+        # the environment half switched to the new trial.
+        if yaw is not None and (
+            isinstance(yaw, bool) or not isinstance(yaw, numbers.Real) or not math.isfinite(yaw)
+        ):
+            raise EnvError(f"yaw must be a finite angle in rad, got {yaw!r}")
         self.gripper = make_gripper(gripper, grip_force, cfg.timestep, cfg.gripper_params)
         self._load(obj)
         self.object = obj
