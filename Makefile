@@ -17,13 +17,13 @@ help: ## List the targets
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install --quiet --upgrade pip "maturin>=1.9,<2"
+	$(BIN)/pip install --quiet --upgrade pip "maturin>=1.16,<2"
 
 venv: $(BIN)/python ## Create .venv with the build tools
 
 $(STAMP): $(BIN)/python $(SOURCES)
 	rm -rf dist
-	$(BIN)/maturin build --release --out dist
+	$(BIN)/maturin build --release --out dist --interpreter $(BIN)/python
 	wheel=$$(ls dist/slipmpc-*.whl) && \
 	  $(BIN)/pip install --quiet "$$wheel[$(EXTRAS)]" && \
 	  $(BIN)/pip install --quiet --force-reinstall --no-deps "$$wheel"
@@ -80,3 +80,6 @@ wheel-check: $(STAMP) ## Install the built wheel alone into a fresh venv outside
 	  bin/python -c "import json; d = json.load(open('$(WHEEL_VENV)/demo.json')); \
 	  assert set(d) == {'open-loop', 'grip-force', 'reactive-traj', 'proactive'}, set(d); \
 	  print({c: {k: d[c][k] for k in ('rts', 'mor_deg', 'drt', 'rov', 'et_ms')} for c in d})"
+
+clean: ## Remove the built wheel, Rust build output and the install stamp (keeps .venv)
+	rm -rf dist target $(STAMP)

@@ -10,7 +10,7 @@
 //! * [`SplitSlipModel`] (`actp_encode.onnx` + `actp_rollout_slip.onnx`): the context half of
 //!   ACTP is the same for every candidate, so it is encoded once per control step and only
 //!   the rollout + classifier run per candidate.
-//! * [`ContractSlipModel`] (`actp.onnx` + `slip_classifier.onnx`, the DESIGN.md §4 contract):
+//! * [`ContractSlipModel`] (`actp.onnx` + `slip_classifier.onnx`, the docs/DESIGN.md §4 contract):
 //!   for models that come without the split graphs.
 
 use std::path::{Path, PathBuf};
@@ -52,14 +52,14 @@ pub fn load_runtime(library: &Path) -> Result<&'static Environment> {
         return Err(SlipMpcError::Runtime {
             reason: format!(
                 "ONNX Runtime library {} does not exist; pass the libonnxruntime.so.* shipped in \
-                 the onnxruntime wheel (onnxruntime/capi/), version ≥ 1.22",
+                 the onnxruntime wheel (onnxruntime/capi/), version ≥ 1.23",
                 library.display()
             ),
         });
     }
     let builder = ort::init_from(library).map_err(|e| SlipMpcError::Runtime {
         reason: format!(
-            "cannot load ONNX Runtime from {}: {e} (slipmpc needs onnxruntime ≥ 1.22)",
+            "cannot load ONNX Runtime from {}: {e} (slipmpc needs onnxruntime ≥ 1.23)",
             library.display()
         ),
     })?;
@@ -545,7 +545,7 @@ impl SlipEvaluator for SplitSlipModel {
     }
 }
 
-/// The DESIGN.md §4 contract models: `actp.onnx` on the tiled context, then
+/// The docs/DESIGN.md §4 contract models: `actp.onnx` on the tiled context, then
 /// `slip_classifier.onnx` on the predicted frames.
 #[derive(Debug)]
 pub struct ContractSlipModel {

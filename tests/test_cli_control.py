@@ -300,3 +300,25 @@ def test_console_help_and_delegated_help() -> None:
         )
         assert r.returncode == 0, (sub, r.stderr)
         assert "usage: slipmpc" in r.stdout
+
+
+def test_training_commands_without_torch_say_which_extra_to_install(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # The runtime wheel has no torch: a raw ImportError traceback before.
+    import builtins
+
+    real_import = builtins.__import__
+
+    def no_torch(name: str, *args: object, **kwargs: object) -> object:
+        if name == "torch" or name.startswith("torch."):
+            raise ModuleNotFoundError("No module named 'torch'", name="torch")
+        return real_import(name, *args, **kwargs)
+
+    for mod in [m for m in sys.modules if m == "slipmpc.models" or m.startswith("slipmpc.models.")]:
+        monkeypatch.delitem(sys.modules, mod)
+    monkeypatch.setattr(builtins, "__import__", no_torch)
+    assert main(["export", "--help"]) == 2
+    err = capsys.readouterr().err
+    assert "slipmpc export: error: this command needs torch" in err
+    assert "pip install 'slipmpc[train]'" in err

@@ -1,4 +1,4 @@
-"""ONNX I/O contract, parity and error handling of the exported models (DESIGN.md §4)."""
+"""ONNX I/O contract, parity and error handling of the exported models (docs/DESIGN.md §4)."""
 
 from __future__ import annotations
 
@@ -42,7 +42,7 @@ def test_import_slipmpc_does_not_import_torch() -> None:
 def test_paper_size_architecture() -> None:
     m = ACTP()
     n = sum(p.numel() for p in m.parameters())
-    assert 0.60e6 < n < 0.64e6, n  # DESIGN.md §4: ≈ 0.62 M
+    assert 0.60e6 < n < 0.64e6, n  # docs/DESIGN.md §4: ≈ 0.62 M
     assert (m.fc0.in_features, m.fc0.out_features) == (24, 48)
     assert (m.lstm1.input_size, m.lstm1.hidden_size) == (48, 200)
     assert (m.lstm2.input_size, m.lstm2.hidden_size) == (248, 200)

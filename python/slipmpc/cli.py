@@ -257,8 +257,16 @@ def _delegate(entry: str) -> Handler:
     def handler(args: argparse.Namespace) -> int:
         import slipmpc.models as models
 
-        f = getattr(models, entry)
-        return int(f(list(args.rest)) or 0)
+        try:  # the entry points import torch when they run
+            return int(getattr(models, entry)(list(args.rest)) or 0)
+        except ModuleNotFoundError as exc:
+            if exc.name not in ("torch", "onnx"):
+                raise
+            # A ValueError: reported as one line, exit 2, like other bad set-ups.
+            raise ValueError(
+                f"this command needs {exc.name}, which the runtime package leaves out: "
+                "pip install 'slipmpc[train]'"
+            ) from exc
 
     return handler
 

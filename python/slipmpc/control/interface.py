@@ -5,7 +5,7 @@ the controller's gripper and grip force, calls :meth:`Controller.reset` with a
 :class:`TrialInfo`, then at every control step ``t`` calls :meth:`Controller.act` with the
 :class:`History` of observations ``0..t`` and executes the returned :class:`Action`.
 
-Contexts follow the models' contract (DESIGN.md §4): the context at step ``t`` is frames
+Contexts follow the models' contract (docs/DESIGN.md §4): the context at step ``t`` is frames
 ``t-9..t`` of finger 0 and the measured twists ``t-9..t``, padded at the start of the motion
 by repeating the first observation; the reference window is ``reference[t:t+10]`` padded by
 repeating its last row (zeros once the motion has ended).

@@ -14,7 +14,7 @@ from .runtime_library import onnxruntime_library
 SPLIT_FILES = ("actp_encode{suffix}.onnx", "actp_rollout_slip{suffix}.onnx")
 """The context encoder and the rollout + classifier graph (fast: context encoded once)."""
 CONTRACT_FILES = ("actp{suffix}.onnx", "slip_classifier{suffix}.onnx")
-"""The DESIGN.md §4 contract graphs (used when the split graphs are absent)."""
+"""The docs/DESIGN.md §4 contract graphs (used when the split graphs are absent)."""
 VARIANTS = ("", "small")
 """Model variants: ``""`` the paper-size models, ``"small"`` the ``*_small.onnx`` ones."""
 INT8_ROLLOUT_FILE = "actp_rollout_slip{suffix}_int8.onnx"

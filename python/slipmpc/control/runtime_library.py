@@ -33,7 +33,7 @@ def onnxruntime_library() -> Path:
     spec = importlib.util.find_spec("onnxruntime")
     if spec is None or not spec.submodule_search_locations:
         raise OnnxRuntimeError(
-            "the onnxruntime package is not installed; `pip install 'onnxruntime>=1.22'`"
+            "the onnxruntime package is not installed; `pip install 'onnxruntime>=1.23'`"
         )
     for root in spec.submodule_search_locations:
         capi = Path(root) / "capi"
@@ -44,5 +44,5 @@ def onnxruntime_library() -> Path:
             return max(found, key=lambda p: (len(p.name), p.name))
     raise OnnxRuntimeError(
         f"no libonnxruntime shared library under {list(spec.submodule_search_locations)}; "
-        "reinstall onnxruntime (≥ 1.22) from PyPI"
+        "reinstall onnxruntime (≥ 1.23) from PyPI"
     )

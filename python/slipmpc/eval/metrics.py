@@ -1,4 +1,4 @@
-"""The paper's slip-control metrics per trial (DESIGN.md §6, paper Table 2) and aggregates.
+"""The paper's slip-control metrics per trial (docs/DESIGN.md §6, paper Table 2) and aggregates.
 
 Per trial, over its control steps ``t = 0..T-1``:
 

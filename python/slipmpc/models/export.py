@@ -3,7 +3,7 @@
 Graphs written by :func:`export_models` into ``out_dir`` (``{suffix}`` e.g. ``""`` or
 ``"_small"``; names and shapes in :mod:`slipmpc.models.runtime`):
 
-* ``actp{suffix}.onnx`` and ``slip_classifier{suffix}.onnx``: the DESIGN.md §4 contract;
+* ``actp{suffix}.onnx`` and ``slip_classifier{suffix}.onnx``: the docs/DESIGN.md §4 contract;
 * ``actp_slip{suffix}.onnx``: forward model + classifier fused;
 * ``actp_encode{suffix}.onnx`` / ``actp_rollout{suffix}.onnx`` /
   ``actp_rollout_slip{suffix}.onnx``: the forward model split where the candidate actions

@@ -1,6 +1,6 @@
 """Loading the exported ONNX models with onnxruntime (no torch needed).
 
-The I/O contract (DESIGN.md §4), batch ``B`` (and ``T``) dynamic, float32 throughout:
+The I/O contract (docs/DESIGN.md §4), batch ``B`` (and ``T``) dynamic, float32 throughout:
 
 ==========================  ================================================  ==================
 file                        inputs                                            outputs
