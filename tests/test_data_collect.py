@@ -191,3 +191,49 @@ def test_reader_errors(tmp_path: Path) -> None:
         f["x"] = 1
     with pytest.raises(CollectError, match="not a slipmpc data set"):
         collect(1, foreign, OBJS, seed=0, workers=1, progress=False)
+
+
+def _copy_with(src: Path, dst: Path, edit) -> Path:
+    import shutil
+
+    shutil.copy(src, dst)
+    with h5py.File(dst, "r+") as f:
+        edit(f)
+    return dst
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (lambda f: f.attrs.__setitem__("format_version", 99), "format 99; this slipmpc reads"),
+        (lambda f: f.attrs.__setitem__("n_trials", 600), "says it holds 600 trials but has 4"),
+        (lambda f: f["trial_00001"].attrs.__setitem__("complete", False), "not marked complete"),
+        (
+            lambda f: (
+                f["trial_00002"].__delitem__("twist"),
+                f["trial_00002"].create_dataset(
+                    "twist", data=np.zeros((len(f["trial_00002/time"]), 3), np.float32)
+                ),
+            ),
+            r"trial_00002: twist must be \[T, 6\], got \[\d+, 3\]",
+        ),
+        (lambda f: f["trial_00000/rotation_deg"].__setitem__(3, np.nan), "not finite"),
+    ],
+)
+def test_the_reader_checks_what_it_reads(reference_file: Path, tmp_path: Path, edit, message):
+    # Each of these loaded silently before.
+    bad = _copy_with(reference_file, tmp_path / "bad.h5", edit)
+    with pytest.raises(DatasetError, match=message):
+        load(bad)
+
+
+def test_a_file_without_trials_is_not_a_data_set(tmp_path: Path) -> None:
+    other = tmp_path / "other.h5"
+    with h5py.File(other, "w") as f:
+        f["x"] = np.zeros(3)
+    with pytest.raises(DatasetError, match="holds no trial groups"):
+        load(other)  # it returned [] before
+
+
+def test_object_filter_ignores_case_and_punctuation(reference_file: Path) -> None:
+    assert len(load(reference_file, ["kleenex"])) == len(load(reference_file, ["Kleenex"])) == 2

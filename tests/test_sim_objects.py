@@ -95,3 +95,13 @@ def test_bad_toml_specs_are_rejected_with_a_clear_message(
 def test_missing_toml_file_is_an_error(tmp_path: Path) -> None:
     with pytest.raises(FileNotFoundError):
         resolve_objects(str(tmp_path / "nope.toml"))
+
+
+def test_names_that_differ_only_in_case_or_punctuation_are_one_object(tmp_path: Path) -> None:
+    # A TOML "domino" beside the catalogue's Domino was accepted as a second object, which
+    # the train/test split and get_object would then have confused with the first.
+    mine = tmp_path / "dom.toml"
+    mine.write_text('name = "domino"\nsize = [0.08, 0.05, 0.15]\nmass = 1.5\nfriction = 0.1\n')
+    with pytest.raises(ObjectSpecError, match="two different objects share the name 'domino'"):
+        resolve_objects(f"test,{mine}")
+    assert [o.name for o in resolve_objects("Domino,domino,DOMINO")] == ["Domino"]

@@ -103,6 +103,10 @@ def test_random_motions_are_seeded_and_bounded() -> None:
         ({"goal": "far"}, "goal must"),
         ({"time_stretch": 0.0}, "time_stretch"),
         ({"time_stretch": float("inf")}, "time_stretch"),
+        # yaw NaN gave NaN twists, lift NaN a bare ValueError, lift < 0 a path into the table.
+        ({"motion": "tm2", "yaw": float("nan")}, "yaw must be a finite angle"),
+        ({"motion": "tm3", "lift": float("nan")}, "lift must be a finite number >= 0"),
+        ({"motion": "tm3", "lift": -1.0}, "lift must be a finite number >= 0"),
     ],
 )
 def test_bad_arguments_are_rejected(kwargs: dict, message: str) -> None:
@@ -121,3 +125,28 @@ def test_all_motion_profile_pairs_build() -> None:
             tw = reference_twists(m, p)
             assert np.all(np.isfinite(tw))
             assert np.linalg.norm(tw[:, :3], axis=1).max() < 1.7
+
+
+@pytest.mark.parametrize("distance", [0.002, 0.005, 0.01, 0.018])
+def test_short_trapezoid_paths_end_at_the_goal(distance: float) -> None:
+    # Segments shorter than the 4-step floor kept the limits' acceleration: every one of them
+    # travelled 19.09 mm.
+    goal = np.add(DEFAULT_START, (distance, 0.0, 0.0))
+    disp = executed_displacement(reference_twists("tm1", "trapezoid", DEFAULT_START, goal))
+    np.testing.assert_allclose(disp[:3], (distance, 0.0, 0.0), atol=1e-4)
+
+
+def test_random_motions_record_only_what_they_execute() -> None:
+    # The yaw draw was recorded for TM-1 and TM-3 too, which do not turn the wrist.
+    seen = set()
+    for seed in range(30):
+        rng = np.random.default_rng(seed)
+        tw, info = random_trapezoid_motion(rng, np.asarray(DEFAULT_START))
+        seen.add(info["motion"])
+        turned = float(np.sum(tw[:, 5]) * DT)
+        if info["motion"] != "tm2":
+            assert info["yaw"] == 0.0
+            assert turned == 0.0
+        if info["motion"] != "tm3":
+            assert info["lift"] == 0.0
+    assert seen == set(MOTIONS)

@@ -124,18 +124,50 @@ def _open(path: str | Path) -> Any:
         raise DatasetError(f"{str(p)!r} is not a readable HDF5 file: {exc}") from exc
 
 
+# Per-step shape after the step axis, for every dataset of a trial group.
+_STEP_SHAPES: dict[str, tuple[int, ...]] = {
+    "tactile": (2, 48),
+    "twist": (6,),
+    "command": (6,),
+    "hand_pose": (7,),
+    "rotation_deg": (),
+    "slip": (),
+    "time": (),
+    "grip_force": (),
+}
+
+
 def read_group(name: str, g: Any) -> TrialData:
-    """Read one trial group (raises :class:`DatasetError` if a dataset is missing or ragged)."""
+    """Read one trial group.
+
+    Raises:
+        DatasetError: a dataset missing, of the wrong shape or ragged, no steps, a value that
+            is not finite, a trial not marked complete, or data that cannot be read (a
+            corrupt block).
+    """
     missing = [k for k in STEP_DATASETS if k not in g]
     if missing:
         raise DatasetError(f"{name}: missing dataset(s) {missing}; expected {list(STEP_DATASETS)}")
-    arr = {k: np.asarray(g[k]) for k in STEP_DATASETS}
+    try:
+        arr = {k: np.asarray(g[k]) for k in STEP_DATASETS}
+    except OSError as exc:  # h5py's report of a corrupt chunk names neither file nor trial
+        raise DatasetError(f"{name}: cannot read its data ({exc}); the file is damaged") from exc
+    for k, v in arr.items():
+        want = _STEP_SHAPES.get(k)
+        if want is not None and (v.ndim != 1 + len(want) or v.shape[1:] != want):
+            shape = "[T" + "".join(f", {d}" for d in want) + "]"
+            raise DatasetError(f"{name}: {k} must be {shape}, got {list(v.shape)}")
     lengths = {k: v.shape[0] for k, v in arr.items()}
     if len(set(lengths.values())) != 1:
         raise DatasetError(f"{name}: datasets have different lengths {lengths}")
-    if arr["tactile"].shape[1:] != (2, 48):
-        raise DatasetError(f"{name}: tactile must be [T, 2, 48], got {arr['tactile'].shape}")
+    if not next(iter(lengths.values())):
+        raise DatasetError(f"{name}: the trial has no steps")
+    for k, v in arr.items():
+        if v.dtype.kind == "f" and not np.all(np.isfinite(v)):
+            raise DatasetError(f"{name}: {k} holds values that are not finite (NaN or inf)")
     attrs = {k: _attr(v) for k, v in g.attrs.items()}
+    if attrs.get("complete") is False:
+        raise DatasetError(f"{name}: the trial is not marked complete")
     return TrialData(
         name=name,
         object=str(attrs.get("object", "")),
@@ -157,14 +189,38 @@ def iter_trials(path: str | Path, objects: Sequence[str] | None = None) -> Itera
     Raises:
         DatasetError: missing/unreadable file or malformed group.
     """
-    want = None if objects is None else set(objects)
+    from slipmpc.sim.objects import canonical_name
+
+    want = None if objects is None else {canonical_name(o) for o in objects}
     with _open(path) as f:
+        _check_layout(path, f)
         for name in sorted(k for k in f if k.startswith(TRIAL_PREFIX)):
             g = f[name]
-            obj = _attr(g.attrs.get("object", ""))
-            if want is not None and obj not in want:
+            obj = str(_attr(g.attrs.get("object", "")))
+            if want is not None and canonical_name(obj) not in want:
                 continue
             yield read_group(name, g)
+
+
+def _check_layout(path: str | Path, f: Any) -> None:
+    """DatasetError unless ``f`` is a data set file of this format with all its trials."""
+    names = [k for k in f if k.startswith(TRIAL_PREFIX)]
+    version = _attr(f.attrs.get("format_version"))
+    if not names:
+        raise DatasetError(
+            f"{str(path)!r} holds no trial groups ({TRIAL_PREFIX}*): not a slipmpc data set"
+        )
+    if version is not None and version != FORMAT_VERSION:
+        raise DatasetError(
+            f"{str(path)!r} is in data set format {version}; this slipmpc reads format "
+            f"{FORMAT_VERSION}"
+        )
+    expected = _attr(f.attrs.get("n_trials"))
+    if expected is not None and int(expected) != len(names):
+        raise DatasetError(
+            f"{str(path)!r} says it holds {expected} trials but has {len(names)}: it is "
+            "incomplete or was edited"
+        )
 
 
 def load(path: str | Path, objects: Sequence[str] | None = None) -> list[TrialData]:

@@ -46,15 +46,20 @@ def along_motion(twists: NDArray[np.float64], start: Any, goal: Any) -> NDArray[
     return np.asarray(twists[:, :3] @ u, dtype=np.float64)
 
 
-def acceleration(v: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Per-step acceleration (m/s²) of a twist series sampled at 20 Hz, starting from rest."""
-    return np.diff(np.concatenate(([0.0], v))) / DT
+def acceleration(v: NDArray[np.float64], dt: float = DT) -> NDArray[np.float64]:
+    """Per-step acceleration (m/s²) of a series sampled every ``dt`` s, starting from rest."""
+    return np.diff(np.concatenate(([0.0], v))) / dt
+
+
+def _period(t: NDArray[np.float64]) -> float:
+    """The control period of step times ``t`` (the default one for a single step)."""
+    return float(t[1] - t[0]) if len(t) > 1 else DT
 
 
 def plot_trial(log: TrialLog, path: str | Path) -> None:
     """Four panels of one trial: speed along the motion (reference, command, measured),
     acceleration, in-hand rotation, slip probability and grip force."""
-    t = np.arange(len(log.time)) * DT
+    t = np.asarray(log.time)  # the end of each step: when the measurements were taken
     spec = log.spec
     fig, ax = plt.subplots(4, 1, figsize=(7, 9), sharex=True)
     ref = along_motion(log.reference, spec.start, spec.goal)
@@ -64,8 +69,8 @@ def plot_trial(log: TrialLog, path: str | Path) -> None:
     ax[0].plot(t, along_motion(log.measured, spec.start, spec.goal), "k:", label="measured")
     ax[0].set_ylabel("speed along motion (m/s)")
     ax[0].legend(fontsize=8)
-    ax[1].plot(t, acceleration(ref), "r-", label="reference")
-    ax[1].plot(t, acceleration(cmd), "g-", label="executed")
+    ax[1].plot(t, acceleration(ref, _period(t)), "r-", label="reference")
+    ax[1].plot(t, acceleration(cmd, _period(t)), "g-", label="executed")
     ax[1].set_ylabel("acceleration (m/s²)")
     ax[2].plot(t, log.rotation_deg, "b-")
     for s in (-1, 1):
@@ -95,7 +100,7 @@ def plot_demo(logs: Sequence[TrialLog], path: str | Path) -> None:
     """Rotation and speed along the motion of each controller on one task."""
     fig, ax = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
     for log in logs:
-        t = np.arange(len(log.time)) * DT
+        t = np.asarray(log.time)
         col = COLOURS.get(log.controller)
         ax[0].plot(
             t,
@@ -106,7 +111,7 @@ def plot_demo(logs: Sequence[TrialLog], path: str | Path) -> None:
         ax[1].plot(t, log.rotation_deg, color=col)
     if logs:
         s = logs[0].spec
-        t = np.arange(len(logs[0].time)) * DT
+        t = np.asarray(logs[0].time)
         ax[0].plot(t, along_motion(logs[0].reference, s.start, s.goal), "r--", label="reference")
         fig.suptitle(f"{s.object_name}, {motion_label(s.motion)} {s.profile}")
     for sgn in (-1, 1):
@@ -206,7 +211,7 @@ def plot_rotation_overlay(
         for r in results:
             if r.job.controller == c and r.series is not None:
                 rot = _arr(r.series, "rotation_deg")
-                a.plot(np.arange(len(rot)) * DT, rot, color=COLOURS.get(c), alpha=0.6)
+                a.plot(_arr(r.series, "time"), rot, color=COLOURS.get(c), alpha=0.6)
         for sgn in (-1, 1):
             a.axhline(sgn * SLIP_THRESHOLD_DEG, color="grey", ls="--", lw=0.8)
         a.set_title(LABELS.get(c, c), fontsize=9)
@@ -233,17 +238,18 @@ def plot_fig3(results: Sequence[TrialResult], path: str | Path) -> None:
             assert r.series is not None
             s = r.job.spec
             cmd = along_motion(_arr(r.series, "command"), s.start, s.goal)
-            t = np.arange(len(cmd)) * DT
+            t = _arr(r.series, "time")
+            dt = _period(t)
             ax[i, 0].plot(
                 t,
-                acceleration(cmd),
+                acceleration(cmd, dt),
                 color=greens(0.5 + 0.5 * k / max(1, len(pro))),
                 lw=1,
                 label="modulated (proactive)" if k == 0 else None,
             )
             opt = np.asarray(r.series["optimised"], dtype=bool)
             for j in np.flatnonzero(opt):
-                ax[i, 0].axvspan(t[j] - DT / 2, t[j] + DT / 2, color="green", alpha=0.04)
+                ax[i, 0].axvspan(t[j] - dt / 2, t[j] + dt / 2, color="green", alpha=0.04)
             ax[i, 1].plot(
                 t,
                 _arr(r.series, "rotation_deg"),
@@ -253,13 +259,13 @@ def plot_fig3(results: Sequence[TrialResult], path: str | Path) -> None:
         if pro:
             s = pro[0].job.spec
             ref = along_motion(_arr(pro[0].series or {}, "reference"), s.start, s.goal)
-            t = np.arange(len(ref)) * DT
-            ax[i, 0].plot(t, acceleration(ref), "r-", lw=2, label="reference")
+            t = _arr(pro[0].series or {}, "time")
+            ax[i, 0].plot(t, acceleration(ref, _period(t)), "r-", lw=2, label="reference")
         for k, r in enumerate(ol):
             assert r.series is not None
             rot = _arr(r.series, "rotation_deg")
             ax[i, 1].plot(
-                np.arange(len(rot)) * DT,
+                _arr(r.series, "time"),
                 rot,
                 color="tab:blue",
                 label="open loop (reference)" if k == 0 else None,

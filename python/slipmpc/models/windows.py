@@ -23,7 +23,6 @@ train/validation boundary), and the paper's test objects never enter training.
 
 from __future__ import annotations
 
-import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
@@ -31,6 +30,7 @@ import numpy as np
 import numpy.typing as npt
 
 from slipmpc import InputError, ShapeError
+from slipmpc.sim.objects import canonical_name
 
 CONTEXT = 10
 """Context length c (control steps)."""
@@ -45,8 +45,9 @@ TEST_OBJECTS: tuple[str, ...] = ("Cup-a-Soup", "Carrs", "Domino")
 
 
 def canonical_object_name(name: str) -> str:
-    """Case- and punctuation-insensitive key of an object name ("Cup-a-Soup" == "cup_a_soup")."""
-    return re.sub(r"[^a-z0-9]", "", str(name).lower())
+    """Case- and punctuation-insensitive key of an object name ("Cup-a-Soup" == "cup_a_soup"),
+    the same key as the object catalogue's (:func:`slipmpc.sim.objects.canonical_name`)."""
+    return canonical_name(name)
 
 
 def is_test_object(name: str, test_objects: Iterable[str] = TEST_OBJECTS) -> bool:

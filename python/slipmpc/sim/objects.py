@@ -19,6 +19,7 @@ reference motions make a fair share of them slip under the default grip force.
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
@@ -200,11 +201,14 @@ ALL_OBJECTS: dict[str, ObjectSpec] = {**TRAIN_OBJECTS, **TEST_OBJECTS}
 OBJECT_SETS: tuple[str, ...] = ("train", "test", "all")
 
 
-def _norm(name: str) -> str:
-    return "".join(ch for ch in name.lower() if ch.isalnum())
+def canonical_name(name: str) -> str:
+    """The key object names are compared by: case, spaces and punctuation ignored
+    ("Cup-a-Soup" == "cup_a_soup" == "CupASoup"). Lookup, duplicate checks, data set filters
+    and the train/test split all use it, so that they agree on which names are one object."""
+    return re.sub(r"[^a-z0-9]", "", str(name).lower())
 
 
-_BY_NORM: dict[str, ObjectSpec] = {_norm(k): v for k, v in ALL_OBJECTS.items()}
+_BY_NORM: dict[str, ObjectSpec] = {canonical_name(k): v for k, v in ALL_OBJECTS.items()}
 
 
 def get_object(name: str) -> ObjectSpec:
@@ -216,7 +220,7 @@ def get_object(name: str) -> ObjectSpec:
     if not isinstance(name, str):
         raise ObjectSpecError(f"object name must be a string, got {name!r}")
     try:
-        return _BY_NORM[_norm(name)]
+        return _BY_NORM[canonical_name(name)]
     except KeyError:
         raise ObjectSpecError(
             f"unknown object {name!r}; valid names: {sorted(ALL_OBJECTS)} "
@@ -290,7 +294,11 @@ def resolve_objects(selection: str) -> list[ObjectSpec]:
             out.append(get_object(item))
     seen: dict[str, ObjectSpec] = {}
     for o in out:
-        if o.name in seen and seen[o.name] != o:
-            raise ObjectSpecError(f"two different objects share the name {o.name!r}")
-        seen[o.name] = o
+        key = canonical_name(o.name)  # "domino" in a TOML file is the catalogue's Domino
+        if key in seen and seen[key] != o:
+            raise ObjectSpecError(
+                f"two different objects share the name {o.name!r} (names are compared "
+                f"ignoring case and punctuation: {seen[key].name!r})"
+            )
+        seen[key] = o
     return list(seen.values())

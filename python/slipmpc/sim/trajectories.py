@@ -124,6 +124,11 @@ def normalised_speed(
         return np.zeros_like(tt)
     acc = params.v_max / params.accel_time
     ta = min(params.accel_time, duration / 2.0)
+    if duration > trapezoid_duration(distance, params) * (1.0 + 1e-9):
+        # Stretched beyond its natural length (a segment shorter than the 4-step floor): the
+        # limits' acceleration would cover too much ground, so lower it until the path ends
+        # at the goal. Natural-length segments keep the limits' acceleration exactly.
+        acc = distance / (ta * (duration - ta))
     v = np.minimum(np.minimum(acc * tt, acc * ta), acc * (duration - tt))
     out: NDArray[np.float64] = np.maximum(v, 0.0) / distance
     return out
@@ -191,9 +196,12 @@ def reference_twists(
         ("time_stretch", time_stretch, 0.2),
         ("dt", dt, 1e-4),
         ("hold", hold, 0.0),
+        ("lift", lift, 0.0),  # the apex of tm3 lies above the start/goal midpoint
     ):
         if not (isinstance(val, int | float) and math.isfinite(val) and val >= lo):
             raise TrajectoryError(f"{key} must be a finite number >= {lo}, got {val!r}")
+    if isinstance(yaw, bool) or not (isinstance(yaw, int | float) and math.isfinite(yaw)):
+        raise TrajectoryError(f"yaw must be a finite angle in rad, got {yaw!r}")
     base = params or TrapezoidParams()
     k = float(time_stretch)
     prm = TrapezoidParams(v_max=base.v_max / k, accel_time=base.accel_time * k)
@@ -245,8 +253,10 @@ def random_trapezoid_motion(
         "goal": goal,
         "v_max": params.v_max,
         "accel_time": params.accel_time,
-        "yaw": yaw,
-        "lift": lift,
+        # What was executed: the yaw turns only tm2, the lift shapes only tm3 (the draws
+        # were recorded for every motion, claiming rotations that never happened).
+        "yaw": yaw if motion == "tm2" else 0.0,
+        "lift": lift if motion == "tm3" else 0.0,
     }
     return tw, info
 
