@@ -85,47 +85,50 @@ fn session_builder(env: &Environment, threads: usize) -> ort::Result<SessionBuil
         .with_inter_op_spinning(false)?)
 }
 
-/// One axis of a model input as the contract fixes it.
+/// One axis of a model input as the controller feeds it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Axis {
-    /// A batch axis: must be dynamic.
+    /// Fed a batch of candidates: must be dynamic.
     Batch,
-    /// A fixed size (a dynamic axis is accepted too).
+    /// Fed this size: the graph's axis must be it or dynamic.
     Size(usize),
 }
 
 impl std::fmt::Display for Axis {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
-            Self::Batch => f.write_str("batch (dynamic)"),
+            Self::Batch => f.write_str("dynamic"),
             Self::Size(n) => write!(f, "{n}"),
         }
     }
 }
 
-/// The contract's context inputs: `tactile_context` [B, 10, 48], `robot_context` [B, 10, 6].
-fn expect_context_inputs(model: &OnnxModel) -> Result<()> {
-    use Axis::{Batch, Size};
+/// The context inputs `tactile_context` [batch, 10, 48] and `robot_context` [batch, 10, 6],
+/// fed `batch` contexts.
+fn expect_context_inputs(model: &OnnxModel, batch: Axis) -> Result<()> {
+    use Axis::Size;
     model.expect_shape(
         "tactile_context",
-        &[Batch, Size(CONTEXT), Size(TACTILE_DIM)],
+        &[batch, Size(CONTEXT), Size(TACTILE_DIM)],
     )?;
-    model.expect_shape("robot_context", &[Batch, Size(CONTEXT), Size(TWIST_DIM)])
+    model.expect_shape("robot_context", &[batch, Size(CONTEXT), Size(TWIST_DIM)])
 }
 
-/// The contract's `actions` input [B, horizon, 6] (after the horizon's own, clearer check).
-fn expect_actions_input(model: &OnnxModel, horizon: usize) -> Result<()> {
+/// The `actions` input [batch, horizon, 6] (after the horizon's own, clearer check).
+fn expect_actions_input(model: &OnnxModel, batch: Axis, horizon: usize) -> Result<()> {
     model.expect_dim("actions", 1, horizon, "horizon")?;
     model.expect_shape(
         "actions",
-        &[Axis::Batch, Axis::Size(horizon), Axis::Size(TWIST_DIM)],
+        &[batch, Axis::Size(horizon), Axis::Size(TWIST_DIM)],
     )
 }
 
-/// The classifier's input `tactile` [B, T, 48].
-fn expect_classifier_input(model: &OnnxModel) -> Result<()> {
-    use Axis::{Batch, Size};
-    model.expect_shape("tactile", &[Batch, Batch, Size(TACTILE_DIM)])
+/// The classifier's input `tactile` [batch, frames, 48].
+fn expect_classifier_input(model: &OnnxModel, batch: Axis, frames: usize) -> Result<()> {
+    model.expect_shape(
+        "tactile",
+        &[batch, Axis::Size(frames), Axis::Size(TACTILE_DIM)],
+    )
 }
 
 /// One ONNX session whose input and output names were checked against what we feed it.
@@ -233,10 +236,10 @@ impl OnnxModel {
         }
     }
 
-    /// Fails with [`SlipMpcError::Model`] unless input `name` has the contract's rank and
-    /// static sizes, and a dynamic axis where the contract has a batch (a graph exported with
-    /// a fixed batch would load, then fail on the first step that optimises). Inputs without
-    /// shape information pass.
+    /// Fails with [`SlipMpcError::Model`] unless input `name` has the rank and the sizes the
+    /// controller feeds it, with a dynamic axis where it feeds a batch of candidates (a graph
+    /// exported with a fixed batch would load, then fail on the first step that optimises).
+    /// Inputs without shape information (no rank: no contract input is a scalar) pass.
     pub fn expect_shape(&self, name: &str, axes: &[Axis]) -> Result<()> {
         let Some(shape) = self
             .session
@@ -244,6 +247,7 @@ impl OnnxModel {
             .iter()
             .find(|i| i.name() == name)
             .and_then(|i| i.dtype().tensor_shape().map(|s| s.to_vec()))
+            .filter(|s| !s.is_empty())
         else {
             return Ok(());
         };
@@ -400,9 +404,10 @@ impl SplitSlipModel {
             &["tactile_pred", "slip_prob"],
             threads,
         )?;
+        // The encoder and the state inputs are fed one context; the actions, the candidates.
         encode.expect_dim("tactile_context", 1, CONTEXT, "context")?;
-        expect_context_inputs(&encode)?;
-        expect_actions_input(&rollout, horizon)?;
+        expect_context_inputs(&encode, Axis::Size(1))?;
+        expect_actions_input(&rollout, Axis::Batch, horizon)?;
         // State sizes: read from the encoder's outputs (hidden size is a model choice).
         let mut state_dims = Vec::with_capacity(STATE_NAMES.len());
         for name in STATE_NAMES {
@@ -419,7 +424,7 @@ impl SplitSlipModel {
                 })?;
             let dim = dim as usize;
             // The rollout must take the encoder's state: graphs of two exports do not fit.
-            rollout.expect_shape(name, &[Axis::Batch, Axis::Size(dim)])?;
+            rollout.expect_shape(name, &[Axis::Size(1), Axis::Size(dim)])?;
             state_dims.push(dim);
         }
         Ok(Self {
@@ -446,8 +451,9 @@ impl SplitSlipModel {
             &["tactile_pred", "slip_prob"],
             threads,
         )?;
-        expect_context_inputs(&model)?;
-        expect_actions_input(&model, self.horizon)?;
+        // It checks one plan (the reference) at a time.
+        expect_context_inputs(&model, Axis::Size(1))?;
+        expect_actions_input(&model, Axis::Size(1), self.horizon)?;
         self.fused = Some(model);
         Ok(self)
     }
@@ -577,10 +583,11 @@ impl ContractSlipModel {
             threads,
         )?;
         actp.expect_dim("tactile_context", 1, CONTEXT, "context")?;
-        expect_context_inputs(&actp)?;
-        expect_actions_input(&actp, horizon)?;
+        // The context is tiled to one per candidate; the classifier reads their predictions.
+        expect_context_inputs(&actp, Axis::Batch)?;
+        expect_actions_input(&actp, Axis::Batch, horizon)?;
         let classifier = OnnxModel::load(env, classifier, &["tactile"], &["slip_prob"], threads)?;
-        expect_classifier_input(&classifier)?;
+        expect_classifier_input(&classifier, Axis::Batch, horizon)?;
         Ok(Self {
             actp,
             classifier,
@@ -681,7 +688,8 @@ impl ReactiveSlipModel {
         threads: usize,
     ) -> Result<Self> {
         let classifier = OnnxModel::load(env, classifier, &["tactile"], &["slip_prob"], threads)?;
-        expect_classifier_input(&classifier)?;
+        // Fed the current context only.
+        expect_classifier_input(&classifier, Axis::Size(1), CONTEXT)?;
         Ok(Self {
             classifier,
             horizon,

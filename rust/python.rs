@@ -17,12 +17,13 @@ use pyo3::types::{PyBool, PyDict, PyTuple, PyType};
 
 use std::path::PathBuf;
 
+use crate::basis::{MAX_HORIZON, MAX_N_BASIS};
 use crate::controller::{ProactiveController, StepResult};
 use crate::error::format_shape;
 use crate::inference::{
     CONTEXT, ContractSlipModel, ReactiveSlipModel, SplitSlipModel, TACTILE_DIM, load_runtime,
 };
-use crate::optimiser::OptimiserConfig;
+use crate::optimiser::{MAX_ITERATIONS, MAX_SAMPLES, OptimiserConfig};
 use crate::{
     AccelerationBounds, GaussianBasis, Modulator, Real, SlipMpcError, TWIST_DIM, spherical,
 };
@@ -148,16 +149,21 @@ impl FloatInput {
             // Sequences and scalars are read as float64 if they hold numbers: numpy alone
             // would also parse strings ("0.1") and take booleans as 0 and 1.
             let numpy = py.import("numpy")?;
-            let not_numbers = || SlipMpcError::DType {
+            let not_numbers = |scalar: bool| SlipMpcError::DType {
                 what: what.to_owned(),
-                got: format!("a {} that does not hold only numbers", type_name(obj)),
+                got: if scalar {
+                    format!("a {}", type_name(obj))
+                } else {
+                    format!("a {} that does not hold only numbers", type_name(obj))
+                },
             };
             let raw = numpy
                 .call_method1("asarray", (obj,))
-                .map_err(|_| not_numbers())?;
+                .map_err(|_| not_numbers(false))?;
             let kind: String = raw.getattr("dtype")?.getattr("kind")?.extract()?;
             if !matches!(kind.as_str(), "f" | "i" | "u") {
-                return Err(not_numbers().into());
+                let ndim: usize = raw.getattr("ndim")?.extract()?;
+                return Err(not_numbers(ndim == 0).into());
             }
             raw.call_method1("astype", (numpy.getattr("float64")?,))?
                 .cast_into::<PyUntypedArray>()?
@@ -588,9 +594,14 @@ const CONFIG_KEYS: [&str; 17] = [
 /// A config number: an int or float, not a bool (which Python would take as 0 or 1).
 fn number(name: &str, value: &Bound<'_, PyAny>) -> PyResult<f64> {
     match value.extract::<f64>() {
-        Ok(v) if !value.is_instance_of::<PyBool>() => Ok(v),
+        Ok(v) if !is_bool(value) => Ok(v),
         _ => Err(SlipMpcError::parameter(name, "must be a number", repr(value)).into()),
     }
+}
+
+/// Python's and numpy's booleans, which extract as the numbers 0 and 1.
+fn is_bool(value: &Bound<'_, PyAny>) -> bool {
+    value.is_instance_of::<PyBool>() || matches!(type_name(value).as_str(), "bool" | "bool_")
 }
 
 /// A config integer (not a bool); its range is checked by the caller.
@@ -600,9 +611,19 @@ fn integer<T: for<'a, 'py> FromPyObject<'a, 'py>>(
     allowed: &str,
 ) -> PyResult<T> {
     match value.extract::<T>() {
-        Ok(v) if !value.is_instance_of::<PyBool>() => Ok(v),
+        Ok(v) if !is_bool(value) => Ok(v),
         _ => Err(SlipMpcError::parameter(name, allowed, repr(value)).into()),
     }
+}
+
+/// A config count in `1..=max`; the message names the range whatever is wrong with it.
+fn count_in(name: &str, value: &Bound<'_, PyAny>, max: usize) -> PyResult<usize> {
+    let allowed = format!("must be an integer in [1, {max}]");
+    let n: i64 = integer(name, value, &allowed)?;
+    usize::try_from(n)
+        .ok()
+        .filter(|v| (1..=max).contains(v))
+        .ok_or_else(|| SlipMpcError::parameter(name, allowed, n).into())
 }
 
 fn flag(name: &str, value: &Bound<'_, PyAny>) -> PyResult<bool> {
@@ -643,15 +664,11 @@ fn parse_config(config: Option<&Bound<'_, PyDict>>) -> PyResult<(OptimiserConfig
     };
     for (key, value) in config.iter() {
         let key: String = key.extract()?;
-        let count = |v: &Bound<'_, PyAny>| -> PyResult<usize> {
-            let n: i64 = integer(&key, v, "must be an integer ≥ 1")?;
-            Ok(positive_count(&key, n)?)
-        };
         let num = |v: &Bound<'_, PyAny>| number(&key, v);
         match key.as_str() {
-            "samples" => c.samples = count(&value)?,
-            "iterations" => c.iterations = count(&value)?,
-            "elites" => c.elites = count(&value)?,
+            "samples" => c.samples = count_in(&key, &value, MAX_SAMPLES)?,
+            "iterations" => c.iterations = count_in(&key, &value, MAX_ITERATIONS)?,
+            "elites" => c.elites = count_in(&key, &value, MAX_SAMPLES)?,
             "shrink" => c.shrink = num(&value)?,
             "keep_elites" => c.keep_elites = num(&value)?,
             "noise_colour" => c.noise_colour = num(&value)?,
@@ -663,8 +680,8 @@ fn parse_config(config: Option<&Bound<'_, PyDict>>) -> PyResult<(OptimiserConfig
             "upper" => c.upper = six("upper", &value)?,
             "warm_start" => c.warm_start = flag(&key, &value)?,
             "seed" => c.seed = integer(&key, &value, "must be an integer in [0, 2⁶⁴)")?,
-            "n_basis" => n_basis = integer(&key, &value, "must be an integer ≥ 1")?,
-            "horizon" => horizon = integer(&key, &value, "must be an integer ≥ 1")?,
+            "n_basis" => n_basis = count_in(&key, &value, MAX_N_BASIS)? as i64,
+            "horizon" => horizon = count_in(&key, &value, MAX_HORIZON)? as i64,
             "width" => width = num(&value)?,
             _ => {
                 return Err(SlipMpcError::parameter(

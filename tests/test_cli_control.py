@@ -144,7 +144,8 @@ def test_a_file_in_the_way_of_an_output_is_a_clear_error_before_any_work(
     assert "exists and is not a directory" in capsys.readouterr().err
     # collect raised FileExistsError with a traceback.
     assert main(["collect", "--trials", "1", "--out", str(blocker / "x.h5"), "--quiet"]) == 2
-    assert "slipmpc collect: error: [Errno 17] File exists" in capsys.readouterr().err
+    assert "slipmpc collect: error: cannot write" in (err := capsys.readouterr().err)
+    assert "a file is in the way of its directory" in err
 
 
 def test_missing_models_directory_is_a_clear_error(

@@ -182,14 +182,16 @@ def test_config_round_trip_and_bad_config(models: Path):
     ("config", "message"),
     [
         # These aborted the process (allocation failure) or raised a PanicException.
-        ({"samples": 10**12}, r"samples: must be in \[1, 65536\], got 1000000000000"),
-        ({"samples": 2**62, "elites": 2**62}, r"samples: must be in \[1, 65536\]"),
-        ({"samples": 2**70}, r"samples: must be an integer ≥ 1, got 1180591620717411303424"),
-        ({"iterations": 10**6}, r"iterations: must be in \[1, 1000\]"),
+        ({"samples": 10**12}, r"samples: must be an integer in \[1, 65536\], got 1000000000000"),
+        ({"samples": 2**62, "elites": 2**62}, r"samples: must be an integer in \[1, 65536\]"),
+        ({"samples": 2**70}, r"samples: must be an integer in \[1, 65536\], got 11805916207174"),
+        ({"iterations": 10**6}, r"iterations: must be an integer in \[1, 1000\]"),
+        ({"n_basis": 2**40}, r"n_basis: must be an integer in \[1, 1024\]"),
         # These raised OverflowError / TypeError, or were taken as numbers.
         ({"seed": -1}, r"seed: must be an integer in \[0, 2⁶⁴\), got -1"),
         ({"upper": True}, r"upper: must be a number or 6 numbers, got True"),
-        ({"samples": True}, r"samples: must be an integer ≥ 1, got True"),
+        ({"samples": True}, r"samples: must be an integer in \[1, 65536\], got True"),
+        ({"threshold": np.True_}, r"threshold: must be a number, got np.True_"),
         ({"threshold": "0.5"}, r"threshold: must be a number, got '0.5'"),
         ({"warm_start": "yes"}, r"warm_start: must be True or False, got 'yes'"),
         ({"lower": ["-0.1"] * 6}, r"lower: expected a float32 or float64 array, got a list"),
@@ -291,6 +293,19 @@ def test_export_removes_the_graphs_it_makes_stale(tmp_path: Path):
     assert ProactiveController.from_pretrained(out).mode == "contract"  # the new models
 
 
+def test_graphs_fixed_to_the_batch_they_are_fed_load(models: Path, tmp_path: Path):
+    # The encoder and the state inputs are fed one context: a fixed batch of 1 is fine there.
+    d = _split_dir(models, tmp_path / "fixed1")
+
+    def batch_one(model) -> None:
+        for i in model.graph.input:
+            i.type.tensor_type.shape.dim[0].dim_value = 1
+
+    _edit_graph(d / "actp_encode.onnx", d / "actp_encode.onnx", batch_one)
+    ctl = ProactiveController.from_pretrained(d, threshold=0.01)  # optimises every step
+    assert ctl.step(*inputs()).optimised
+
+
 def test_a_graph_with_a_fixed_batch_is_rejected_at_load(models: Path, tmp_path: Path):
     # It loaded, and failed on the first step that optimised (a batch of candidates).
     d = _split_dir(models, tmp_path / "fixed")
@@ -302,7 +317,7 @@ def test_a_graph_with_a_fixed_batch_is_rejected_at_load(models: Path, tmp_path: 
 
     _edit_graph(d / "actp_rollout_slip.onnx", d / "actp_rollout_slip.onnx", fix_batch)
     with pytest.raises(
-        ModelFileError, match=r"input actions has shape \[1, 10, 6\], expected \[batch"
+        ModelFileError, match=r"input actions has shape \[1, 10, 6\], expected \[dynamic, 10, 6\]"
     ):
         ProactiveController.from_pretrained(d)
 

@@ -162,11 +162,16 @@ def test_float64_values_beyond_float32_are_an_error_not_inf() -> None:
 
 @pytest.mark.parametrize(
     ("value", "got"),
-    [([["0.1"] * 6], "list"), ([[True] * 6], "list"), (True, "bool"), ([None] * 6, "list")],
+    [
+        ([["0.1"] * 6], "a list that does not hold only numbers"),
+        ([[True] * 6], "a list that does not hold only numbers"),
+        ([None] * 6, "a list that does not hold only numbers"),
+        (True, r"got a bool$"),
+    ],
 )
 def test_sequences_must_hold_numbers(value: object, got: str) -> None:
     # numpy alone would parse the strings and take the booleans as 0 and 1.
-    with pytest.raises(DTypeError, match=f"a {got} that does not hold only numbers"):
+    with pytest.raises(DTypeError, match=got):
         slipmpc.twist_to_spherical(value)
     assert slipmpc.twist_to_spherical([[1, 0, 0, 0, 0, 1]]).dtype == np.float64  # ints are
 

@@ -128,8 +128,8 @@ class StepResult:
     @property
     def optimised(self) -> bool:
         """False on the fast path: the reference, projected onto the acceleration bounds
-        (which leaves it unchanged unless the observed twist is more than a bound away from
-        it), was predicted slip-free and is the plan."""
+        (clamped wherever its own steps, or its first step from the observed twist, change by
+        more than a bound), was predicted slip-free and is the plan."""
     @property
     def elapsed_ms(self) -> float: ...
     @property

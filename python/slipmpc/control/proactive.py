@@ -87,7 +87,7 @@ THRESHOLD_KEY = "slip_threshold_recall90"
 """ONNX metadata key of the operating threshold calibrated on validation data at training."""
 
 
-def model_metadata(model: Path) -> dict[str, str]:
+def read_metadata(model: Path) -> dict[str, str]:
     """The ``metadata_props`` of an ONNX file (ModelFileError if onnxruntime cannot read it)."""
     import onnxruntime as ort
 
@@ -107,7 +107,7 @@ def ensure_one_export(models: list[Path]) -> None:
     A directory can hold graphs of two exports: an int8 graph quantised from earlier models,
     split graphs left by an export with more extras. Combined, the encoder's state would feed
     another model's rollout, and the threshold would come from the wrong one."""
-    ids = {m: model_metadata(m).get(MODEL_ID_KEY) for m in models}
+    ids = {m: read_metadata(m).get(MODEL_ID_KEY) for m in models}
     if len(set(ids.values())) > 1:
         listed = ", ".join(f"{m.name}: {i or 'none'}" for m, i in ids.items())
         raise ModelFileError(
@@ -124,7 +124,7 @@ def slip_threshold(model: Path) -> float | None:
     validation split reaches 0.9 (the conservative operating point the paper asks for);
     ``from_pretrained`` uses it unless ``threshold=`` is given.
     """
-    value = model_metadata(model).get(THRESHOLD_KEY)
+    value = read_metadata(model).get(THRESHOLD_KEY)
     if value is None:
         return None
     try:
@@ -207,8 +207,8 @@ class ProactiveController:
             # The fast path then checks the reference with encode + the int8 rollout at batch
             # 1, which is faster than the float fused graph.
             second, fused = int8_rollout(root, variant), None
-        use_fused = mode == "split" and fused is not None and fused.is_file()
-        ensure_one_export([first, second, *([fused] if use_fused and fused else [])])
+        checks = [fused] if mode == "split" and fused is not None and fused.is_file() else []
+        ensure_one_export([first, second, *checks])
         config = with_calibrated_threshold(config, second)
         core = ControllerCore(
             str(onnxruntime_library()),
@@ -217,9 +217,9 @@ class ProactiveController:
             str(second),
             threads,
             config,
-            str(fused) if use_fused and fused is not None else None,
+            str(checks[0]) if checks else None,
         )
-        return cls(core, (first, second, *([fused] if use_fused and fused else [])))
+        return cls(core, (first, second, *checks))
 
     @property
     def mode(self) -> str:

@@ -311,16 +311,34 @@ def collect(
     out = Path(out)
     if out.suffix.lower() not in (".h5", ".hdf5"):
         raise CollectError(f"output must end in .h5 or .hdf5, got {str(out)!r}")
-    out.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError) as exc:
+        raise CollectError(
+            f"cannot write {str(out)!r}: a file is in the way of its directory ({exc})"
+        ) from exc
     parts = out.with_name(out.name + ".parts")
     manifest = _manifest(objs, seed, cfg)
 
     old = _existing_manifest(out)
+    if old is not None and old.get("env_config") is None:
+        raise CollectError(
+            f"{out} was written before data sets recorded their environment settings, so a "
+            "resume cannot check that they match; use another --out or delete it"
+        )
     if old is not None and old != manifest:
         raise CollectError(
             f"{out} was collected with different settings (seed/objects/environment): "
             f"{old} != {manifest}; use another --out or delete it"
         )
+    if old is not None:  # before anything is written beside it
+        with h5py.File(out, "r") as f:
+            held = sum(1 for k in f if k.startswith(TRIAL_PREFIX))
+        if held > trials:
+            raise CollectError(
+                f"{out} already holds {held} trials, more than trials={trials}: a data set "
+                f"is extended, never trimmed; ask for ≥ {held} trials or use another --out"
+            )
     parts.mkdir(exist_ok=True)
     mpath = parts / "manifest.json"
     if mpath.exists():
@@ -340,11 +358,6 @@ def collect(
     if old is not None:
         with h5py.File(out, "r") as f:
             done |= {int(k[len(TRIAL_PREFIX) :]) for k in f if k.startswith(TRIAL_PREFIX)}
-        if len(done) > trials:
-            raise CollectError(
-                f"{out} already holds {len(done)} trials, more than trials={trials}: a data set "
-                f"is extended, never trimmed; ask for ≥ {len(done)} trials or use another --out"
-            )
     done |= {int(p.stem[len(TRIAL_PREFIX) :]) for p in parts.glob(f"{TRIAL_PREFIX}*.h5")}
     pending = [p for p in plans if p.index not in done]
 

@@ -28,8 +28,8 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from slipmpc import InputError
-from slipmpc.control.proactive import EXTRA_FILES, INT8_ROLLOUT_FILE, MODEL_ID_KEY
+from slipmpc import InputError, ModelFileError
+from slipmpc.control.proactive import EXTRA_FILES, INT8_ROLLOUT_FILE, MODEL_ID_KEY, read_metadata
 
 from .actp import ACTP, ACTPConfig, ACTPEncode, ACTPRollout
 from .checkpoint import load_model
@@ -166,12 +166,6 @@ def export_models(
     actp, classifier = actp.eval().cpu(), classifier.eval().cpu()
     ident = model_id(actp, classifier)
     md = model_metadata(actp, classifier, {**(meta or {}), MODEL_ID_KEY: ident})
-    # Graphs of an earlier export that this one does not rewrite would no longer match it:
-    # the int8 graph always (`slipmpc quantize` writes it anew), the extras without --extras.
-    stale = [INT8_ROLLOUT_FILE] + ([] if extras else list(EXTRA_FILES))
-    removed = [p.name for p in (out / n.format(suffix=suffix) for n in stale) if p.is_file()]
-    for name in removed:
-        (out / name).unlink()
     rng = np.random.default_rng(0)
     ex = {k: torch.from_numpy(v) for k, v in _example_inputs(actp, 2, rng).items()}
     args3 = (ex["tactile_context"], ex["robot_context"], ex["actions"])
@@ -230,12 +224,29 @@ def export_models(
         "parity": parity,
         "max_abs_err": worst,
         "opset": OPSET,
-        "model_id": md[MODEL_ID_KEY],
-        "removed_stale": removed,
+        "model_id": ident,
     }
     if worst > PARITY_TOL:
         raise AssertionError(f"ONNX/torch parity {worst:.3g} exceeds {PARITY_TOL}: {parity}")
+    # Only now, with the new graphs written and checked: graphs of an earlier export that this
+    # one did not rewrite no longer match it (the int8 graph always, `slipmpc quantize` writes
+    # it anew; the extras without --extras). Those already of these weights stay.
+    stale = [INT8_ROLLOUT_FILE] + ([] if extras else list(EXTRA_FILES))
+    removed: list[str] = []
+    for old in (out / n.format(suffix=suffix) for n in stale):
+        if old.is_file() and _model_id_of(old) != ident:
+            old.unlink()
+            removed.append(old.name)
+    report["removed_stale"] = removed
     return report
+
+
+def _model_id_of(path: Path) -> str | None:
+    """The graph's :data:`MODEL_ID_KEY` (None if it has none or is not a readable graph)."""
+    try:
+        return read_metadata(path).get(MODEL_ID_KEY)
+    except ModelFileError:
+        return None
 
 
 def _feeds_from_windows(w: Windows, limit: int = 256) -> dict[str, np.ndarray]:

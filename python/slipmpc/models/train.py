@@ -295,7 +295,7 @@ def recall_threshold(
     # then see slip everywhere, so say so rather than ship it quietly.
     warnings.warn(
         f"no threshold reaches slip recall {recall} on the validation windows "
-        f"({int(anywhere_t.sum())} of {len(anywhere_t)} hold slip); stored 0.01, which flags "
+        f"({int(anywhere_t.sum())} of {anywhere_t.size} hold slip); stored 0.01, which flags "
         "slip almost everywhere: collect more trials with slip",
         stacklevel=2,
     )

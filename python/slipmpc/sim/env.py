@@ -94,7 +94,7 @@ class EnvConfig:
                 raise EnvError(f"EnvConfig.{key} must be a finite number > 0, got {v!r}")
         for key in ("approach_height", "yaw"):
             v = getattr(self, key)
-            if isinstance(v, bool) or not (isinstance(v, int | float) and math.isfinite(v)):
+            if isinstance(v, bool) or not (isinstance(v, numbers.Real) and math.isfinite(v)):
                 raise EnvError(f"EnvConfig.{key} must be a finite number, got {v!r}")
         n = self.control_period / self.timestep
         if abs(n - round(n)) > 1e-6 or round(n) < 1:
@@ -156,13 +156,14 @@ def hand_rotation(yaw: float) -> NDArray[np.float64]:
 
 
 def _check_twist(twist: object) -> NDArray[np.float64]:
-    raw = np.asarray(twist)
-    if raw.dtype.kind not in "fiu":  # complex would lose its imaginary part, bools pass as 0/1
-        raise EnvError(f"twist must be 6 real numbers [vx, vy, vz, wx, wy, wz], got {twist!r}")
+    bad = EnvError(f"twist must be 6 real numbers [vx, vy, vz, wx, wy, wz], got {twist!r}")
     try:
-        a = np.asarray(raw, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise EnvError(f"twist must be 6 numbers [vx, vy, vz, wx, wy, wz], got {twist!r}") from None
+        raw = np.asarray(twist)
+    except (TypeError, ValueError):  # ragged
+        raise bad from None
+    if raw.dtype.kind not in "fiu":  # complex would lose its imaginary part, bools pass as 0/1
+        raise bad
+    a = raw.astype(np.float64)
     if a.shape != (6,):
         raise EnvError(f"twist must have shape (6,) [vx, vy, vz, wx, wy, wz], got {a.shape}")
     if not np.all(np.isfinite(a)):
