@@ -291,6 +291,11 @@ def test_export_removes_the_graphs_it_makes_stale(tmp_path: Path):
     assert sorted(report["removed_stale"]) == sorted(stale)
     assert sorted(p.name for p in out.glob("*.onnx")) == ["actp.onnx", "slip_classifier.onnx"]
     assert ProactiveController.from_pretrained(out).mode == "contract"  # the new models
+    # Graphs of the same weights (and threshold) are not stale: they stay.
+    export_random(out, hidden=32, seed=5)
+    again = export_models(*random_models(32, 5), out, extras=False)
+    assert again["removed_stale"] == []
+    assert ProactiveController.from_pretrained(out).mode == "split"
 
 
 def test_graphs_fixed_to_the_batch_they_are_fed_load(models: Path, tmp_path: Path):

@@ -144,6 +144,19 @@ def test_asking_for_fewer_trials_than_the_file_holds_is_an_error(reference_file:
     # It reported "4 trials (0 new)" for --trials 2: the file is never trimmed.
     with pytest.raises(CollectError, match=r"already holds 4 trials, more than trials=2"):
         collect(2, reference_file, OBJS, seed=11, workers=1, progress=False)
+    assert not reference_file.with_name(reference_file.name + ".parts").exists()
+
+
+def test_a_file_without_recorded_environment_is_not_resumed(
+    reference_file: Path, tmp_path: Path
+) -> None:
+    old = _copy_with(
+        reference_file, tmp_path / "old.h5", lambda f: f.attrs.__delitem__("env_config_json")
+    )
+    before = old.read_bytes()
+    with pytest.raises(CollectError, match="before data sets recorded their environment"):
+        collect(5, old, OBJS, seed=11, workers=1, progress=False)
+    assert old.read_bytes() == before
 
 
 @pytest.mark.parametrize(

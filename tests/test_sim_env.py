@@ -235,3 +235,17 @@ def test_bad_inputs_found_by_review(env: SlipEnv) -> None:
     assert obs.grip_force == pytest.approx(6.0, abs=0.5)
     with pytest.raises(GripperError, match="must be a number"):
         env.reset("Kleenex", grip_force=np.True_)
+
+
+def test_env_config_takes_numpy_scalars_as_plain_floats() -> None:
+    cfg = EnvConfig(control_period=np.float32(0.05), yaw=np.float64(0.1), grasp_depth=np.int64(1))
+    assert type(cfg.control_period) is float
+    assert type(cfg.yaw) is float
+    with pytest.raises(EnvError, match=r"EnvConfig\.yaw must be a finite number"):
+        EnvConfig(yaw=np.True_)
+
+
+def test_ragged_twist_is_an_env_error(env: SlipEnv) -> None:
+    env.reset("Kleenex")
+    with pytest.raises(EnvError, match="6 real numbers"):
+        env.step([0.1, 0, 0, 0, 0, [0]])  # a bare numpy ValueError before

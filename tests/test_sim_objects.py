@@ -105,3 +105,14 @@ def test_names_that_differ_only_in_case_or_punctuation_are_one_object(tmp_path: 
     with pytest.raises(ObjectSpecError, match="two different objects share the name 'domino'"):
         resolve_objects(f"test,{mine}")
     assert [o.name for o in resolve_objects("Domino,domino,DOMINO")] == ["Domino"]
+
+
+def test_names_are_compared_by_letters_and_digits_in_any_script(tmp_path: Path) -> None:
+    two = tmp_path / "two.toml"
+    two.write_text(
+        '[[object]]\nname = "杯子"\nsize = [0.08, 0.05, 0.15]\nmass = 0.2\n'
+        '[[object]]\nname = "盒子"\nsize = [0.08, 0.05, 0.15]\nmass = 0.3\n'
+    )
+    assert [o.name for o in resolve_objects(str(two))] == ["杯子", "盒子"]
+    with pytest.raises(ObjectSpecError, match="with a letter or digit"):
+        ObjectSpec("!!!", (0.08, 0.05, 0.15), 0.2)

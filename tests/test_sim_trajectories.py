@@ -127,13 +127,27 @@ def test_all_motion_profile_pairs_build() -> None:
             assert np.linalg.norm(tw[:, :3], axis=1).max() < 1.7
 
 
+@pytest.mark.parametrize("profile", PROFILES)
 @pytest.mark.parametrize("distance", [0.002, 0.005, 0.01, 0.018])
-def test_short_trapezoid_paths_end_at_the_goal(distance: float) -> None:
-    # Segments shorter than the 4-step floor kept the limits' acceleration: every one of them
-    # travelled 19.09 mm.
+def test_short_paths_end_at_the_goal(profile: str, distance: float) -> None:
+    # Segments shorter than the 4-step floor: the trapezoid kept the limits' acceleration and
+    # travelled 19.09 mm whatever the distance; cubic and quintic, sampled at four steps,
+    # fell 6 % short.
     goal = np.add(DEFAULT_START, (distance, 0.0, 0.0))
-    disp = executed_displacement(reference_twists("tm1", "trapezoid", DEFAULT_START, goal))
-    np.testing.assert_allclose(disp[:3], (distance, 0.0, 0.0), atol=1e-4)
+    disp = executed_displacement(reference_twists("tm1", profile, DEFAULT_START, goal))
+    np.testing.assert_allclose(disp[:3], (distance, 0.0, 0.0), rtol=1e-9, atol=1e-12)
+    fast = reference_twists("tm3", profile, time_stretch=0.2)  # floored tm3 segments
+    np.testing.assert_allclose(
+        executed_displacement(fast)[:3], np.subtract(DEFAULT_GOAL, DEFAULT_START), atol=1e-9
+    )
+
+
+def test_numpy_scalars_are_numbers() -> None:
+    a = reference_twists("tm2", yaw=np.float32(1.0))
+    np.testing.assert_allclose(a, reference_twists("tm2", yaw=1.0), rtol=1e-6)
+    reference_twists("tm3", lift=np.int64(0))
+    with pytest.raises(TrajectoryError, match="lift must be a finite number"):
+        reference_twists("tm3", lift=True)
 
 
 def test_random_motions_record_only_what_they_execute() -> None:

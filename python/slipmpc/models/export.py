@@ -29,7 +29,13 @@ import torch
 from torch import Tensor, nn
 
 from slipmpc import InputError, ModelFileError
-from slipmpc.control.proactive import EXTRA_FILES, INT8_ROLLOUT_FILE, MODEL_ID_KEY, read_metadata
+from slipmpc.control.proactive import (
+    EXTRA_FILES,
+    INT8_ROLLOUT_FILE,
+    MODEL_ID_KEY,
+    THRESHOLD_KEY,
+    read_metadata,
+)
 
 from .actp import ACTP, ACTPConfig, ACTPEncode, ACTPRollout
 from .checkpoint import load_model
@@ -233,20 +239,24 @@ def export_models(
     # it anew; the extras without --extras). Those already of these weights stay.
     stale = [INT8_ROLLOUT_FILE] + ([] if extras else list(EXTRA_FILES))
     removed: list[str] = []
+    this = (ident, md.get(THRESHOLD_KEY))
     for old in (out / n.format(suffix=suffix) for n in stale):
-        if old.is_file() and _model_id_of(old) != ident:
+        if old.is_file() and _identity_of(old) != this:
             old.unlink()
             removed.append(old.name)
     report["removed_stale"] = removed
     return report
 
 
-def _model_id_of(path: Path) -> str | None:
-    """The graph's :data:`MODEL_ID_KEY` (None if it has none or is not a readable graph)."""
+def _identity_of(path: Path) -> tuple[str | None, str | None]:
+    """The graph's weights id and calibrated threshold (None: absent, or not a readable graph):
+    an earlier graph of the same weights but another threshold would lend the controller its
+    threshold."""
     try:
-        return read_metadata(path).get(MODEL_ID_KEY)
+        meta = read_metadata(path)
     except ModelFileError:
-        return None
+        return None, None
+    return meta.get(MODEL_ID_KEY), meta.get(THRESHOLD_KEY)
 
 
 def _feeds_from_windows(w: Windows, limit: int = 256) -> dict[str, np.ndarray]:

@@ -88,14 +88,15 @@ class EnvConfig:
     yaw: float = 0.0
 
     def __post_init__(self) -> None:
-        for key in ("timestep", "control_period", "grasp_depth", "lift_height", "drop_distance"):
+        positive = ("timestep", "control_period", "grasp_depth", "lift_height", "drop_distance")
+        for key in (*positive, "approach_height", "yaw"):
             v = getattr(self, key)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0.0):
-                raise EnvError(f"EnvConfig.{key} must be a finite number > 0, got {v!r}")
-        for key in ("approach_height", "yaw"):
-            v = getattr(self, key)
-            if isinstance(v, bool) or not (isinstance(v, numbers.Real) and math.isfinite(v)):
-                raise EnvError(f"EnvConfig.{key} must be a finite number, got {v!r}")
+            real = isinstance(v, numbers.Real) and not isinstance(v, bool | np.bool_)
+            if not (real and math.isfinite(v) and (v > 0.0 or key not in positive)):
+                rule = "a finite number > 0" if key in positive else "a finite number"
+                raise EnvError(f"EnvConfig.{key} must be {rule}, got {v!r}")
+            # Plain floats: numpy scalars would not survive the data set's JSON manifest.
+            object.__setattr__(self, key, float(v))
         n = self.control_period / self.timestep
         if abs(n - round(n)) > 1e-6 or round(n) < 1:
             raise EnvError(
@@ -156,13 +157,15 @@ def hand_rotation(yaw: float) -> NDArray[np.float64]:
 
 
 def _check_twist(twist: object) -> NDArray[np.float64]:
-    bad = EnvError(f"twist must be 6 real numbers [vx, vy, vz, wx, wy, wz], got {twist!r}")
+    def bad() -> EnvError:  # built only when raised: repr() of every twist costs ~36 µs a step
+        return EnvError(f"twist must be 6 real numbers [vx, vy, vz, wx, wy, wz], got {twist!r}")
+
     try:
         raw = np.asarray(twist)
     except (TypeError, ValueError):  # ragged
-        raise bad from None
+        raise bad() from None
     if raw.dtype.kind not in "fiu":  # complex would lose its imaginary part, bools pass as 0/1
-        raise bad
+        raise bad()
     a = raw.astype(np.float64)
     if a.shape != (6,):
         raise EnvError(f"twist must have shape (6,) [vx, vy, vz, wx, wy, wz], got {a.shape}")

@@ -19,7 +19,6 @@ reference motions make a fair share of them slip under the default grip force.
 from __future__ import annotations
 
 import math
-import re
 import tomllib
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
@@ -38,6 +37,13 @@ OBJECT_KEYS: tuple[str, ...] = ("name", "size", "mass", "com_offset", "friction"
 
 class ObjectSpecError(ValueError):
     """An object name is unknown or an object specification is invalid."""
+
+
+def canonical_name(name: str) -> str:
+    """The key object names are compared by: case, spaces and punctuation ignored
+    ("Cup-a-Soup" == "cup_a_soup" == "CupASoup"). Lookup, duplicate checks, data set filters
+    and the train/test split all use it, so that they agree on which names are one object."""
+    return "".join(ch for ch in str(name).casefold() if ch.isalnum())
 
 
 @dataclass(frozen=True)
@@ -59,8 +65,11 @@ class ObjectSpec:
     friction: float = 0.5
 
     def __post_init__(self) -> None:
-        if not isinstance(self.name, str) or not self.name.strip():
-            raise ObjectSpecError(f"object name must be a non-empty string, got {self.name!r}")
+        if not isinstance(self.name, str) or not canonical_name(self.name):
+            # Names are compared by their letters and digits (canonical_name): "!!!" has none.
+            raise ObjectSpecError(
+                f"object name must be a string with a letter or digit, got {self.name!r}"
+            )
         size = _vec3(self.name, "size", self.size)
         com = _vec3(self.name, "com_offset", self.com_offset)
         object.__setattr__(self, "size", size)
@@ -199,13 +208,6 @@ TEST_OBJECTS: dict[str, ObjectSpec] = {o.name: o for o in _TEST}
 ALL_OBJECTS: dict[str, ObjectSpec] = {**TRAIN_OBJECTS, **TEST_OBJECTS}
 #: Names accepted as object *sets* by :func:`resolve_objects`.
 OBJECT_SETS: tuple[str, ...] = ("train", "test", "all")
-
-
-def canonical_name(name: str) -> str:
-    """The key object names are compared by: case, spaces and punctuation ignored
-    ("Cup-a-Soup" == "cup_a_soup" == "CupASoup"). Lookup, duplicate checks, data set filters
-    and the train/test split all use it, so that they agree on which names are one object."""
-    return re.sub(r"[^a-z0-9]", "", str(name).lower())
 
 
 _BY_NORM: dict[str, ObjectSpec] = {canonical_name(k): v for k, v in ALL_OBJECTS.items()}

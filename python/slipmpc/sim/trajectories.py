@@ -28,6 +28,7 @@ Task motions between ``start`` and ``goal`` TCP positions (m):
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -139,6 +140,9 @@ class _Segment:
     dpos: NDArray[np.float64]  # m
     dyaw: float  # rad
     duration: float  # s
+    # Stretched to the shortest allowed duration: sampled at so few steps that the profile's
+    # discrete sum misses its integral, so the samples are rescaled to reach the goal.
+    floored: bool = False
 
 
 def _segments_twists(
@@ -150,6 +154,9 @@ def _segments_twists(
         n = max(1, math.ceil(seg.duration / dt - 1e-9))
         t = (np.arange(n, dtype=np.float64) + 1.0) * dt
         sdot = normalised_speed(profile, t, seg.duration, dist, params)
+        if seg.floored and sdot.sum() > 0.0:
+            # The executed path is the ramped commands' integral, Σ ṡ·dt (ṡ ends at 0).
+            sdot = sdot / (sdot.sum() * dt)
         tw = np.zeros((n, 6))
         tw[:, :3] = sdot[:, None] * seg.dpos[None, :]
         tw[:, 5] = sdot * seg.dyaw
@@ -198,10 +205,11 @@ def reference_twists(
         ("hold", hold, 0.0),
         ("lift", lift, 0.0),  # the apex of tm3 lies above the start/goal midpoint
     ):
-        if not (isinstance(val, int | float) and math.isfinite(val) and val >= lo):
+        if not (_is_real(val) and math.isfinite(val) and val >= lo):
             raise TrajectoryError(f"{key} must be a finite number >= {lo}, got {val!r}")
-    if isinstance(yaw, bool) or not (isinstance(yaw, int | float) and math.isfinite(yaw)):
+    if not (_is_real(yaw) and math.isfinite(yaw)):
         raise TrajectoryError(f"yaw must be a finite angle in rad, got {yaw!r}")
+    yaw, lift = float(yaw), float(lift)
     base = params or TrapezoidParams()
     k = float(time_stretch)
     prm = TrapezoidParams(v_max=base.v_max / k, accel_time=base.accel_time * k)
@@ -211,13 +219,18 @@ def reference_twists(
     else:
         apex = 0.5 * (p0 + p1) + np.array([0.0, 0.0, lift])
         segs = [_Segment(apex - p0, 0.0, 0.0), _Segment(p1 - apex, 0.0, 0.0)]
+    floor = 4 * dt
+    natural = [trapezoid_duration(float(np.linalg.norm(s.dpos)), prm) for s in segs]
     segs = [
-        _Segment(
-            s.dpos, s.dyaw, max(trapezoid_duration(float(np.linalg.norm(s.dpos)), prm), 4 * dt)
-        )
-        for s in segs
+        _Segment(s.dpos, s.dyaw, max(d, floor), floored=d < floor)
+        for s, d in zip(segs, natural, strict=True)
     ]
     return _segments_twists(segs, profile, prm, dt, hold)
+
+
+def _is_real(value: object) -> bool:
+    """A real number, numpy's included, but not a bool (which Python counts as 0 or 1)."""
+    return isinstance(value, numbers.Real) and not isinstance(value, bool | np.bool_)
 
 
 def random_trapezoid_motion(
