@@ -17,7 +17,7 @@ use pyo3::types::{PyBool, PyDict, PyTuple, PyType};
 
 use std::path::PathBuf;
 
-use crate::basis::{MAX_HORIZON, MAX_N_BASIS};
+use crate::basis::{DEFAULT_HORIZON, DEFAULT_N_BASIS, DEFAULT_WIDTH, MAX_HORIZON, MAX_N_BASIS};
 use crate::controller::{ProactiveController, StepResult};
 use crate::error::format_shape;
 use crate::inference::{
@@ -639,7 +639,7 @@ fn repr(value: &Bound<'_, PyAny>) -> String {
 }
 
 fn six(name: &str, value: &Bound<'_, PyAny>) -> PyResult<[f64; 6]> {
-    if value.is_instance_of::<PyBool>() {
+    if is_bool(value) {
         let allowed = "must be a number or 6 numbers";
         return Err(SlipMpcError::parameter(name, allowed, repr(value)).into());
     }
@@ -658,7 +658,7 @@ fn six(name: &str, value: &Bound<'_, PyAny>) -> PyResult<[f64; 6]> {
 
 fn parse_config(config: Option<&Bound<'_, PyDict>>) -> PyResult<(OptimiserConfig, GaussianBasis)> {
     let mut c = OptimiserConfig::default();
-    let (mut n_basis, mut horizon, mut width) = (3_i64, 10_i64, 0.015_f64);
+    let (mut n_basis, mut horizon, mut width) = (DEFAULT_N_BASIS, DEFAULT_HORIZON, DEFAULT_WIDTH);
     let Some(config) = config else {
         return Ok((c, GaussianBasis::default()));
     };
@@ -680,8 +680,8 @@ fn parse_config(config: Option<&Bound<'_, PyDict>>) -> PyResult<(OptimiserConfig
             "upper" => c.upper = six("upper", &value)?,
             "warm_start" => c.warm_start = flag(&key, &value)?,
             "seed" => c.seed = integer(&key, &value, "must be an integer in [0, 2⁶⁴)")?,
-            "n_basis" => n_basis = count_in(&key, &value, MAX_N_BASIS)? as i64,
-            "horizon" => horizon = count_in(&key, &value, MAX_HORIZON)? as i64,
+            "n_basis" => n_basis = count_in(&key, &value, MAX_N_BASIS)?,
+            "horizon" => horizon = count_in(&key, &value, MAX_HORIZON)?,
             "width" => width = num(&value)?,
             _ => {
                 return Err(SlipMpcError::parameter(
@@ -694,12 +694,7 @@ fn parse_config(config: Option<&Bound<'_, PyDict>>) -> PyResult<(OptimiserConfig
         }
     }
     c.validate()?;
-    let basis = GaussianBasis::new(
-        positive_count("n_basis", n_basis)?,
-        positive_count("horizon", horizon)?,
-        width,
-    )?;
-    Ok((c, basis))
+    Ok((c, GaussianBasis::new(n_basis, horizon, width)?))
 }
 
 enum AnyController {

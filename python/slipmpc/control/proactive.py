@@ -100,14 +100,16 @@ def read_metadata(model: Path) -> dict[str, str]:
     return dict(session.get_modelmeta().custom_metadata_map)
 
 
-def ensure_one_export(models: list[Path]) -> None:
-    """ModelFileError unless ``models`` carry the same :data:`MODEL_ID_KEY` (graphs written
-    before the key existed carry none; if none of them does, there is nothing to compare).
+def ensure_one_export(models: list[Path]) -> dict[Path, dict[str, str]]:
+    """Each model's metadata; ModelFileError unless ``models`` carry the same
+    :data:`MODEL_ID_KEY` (graphs written before the key existed carry none; if none of them
+    does, there is nothing to compare).
 
     A directory can hold graphs of two exports: an int8 graph quantised from earlier models,
     split graphs left by an export with more extras. Combined, the encoder's state would feed
     another model's rollout, and the threshold would come from the wrong one."""
-    ids = {m: read_metadata(m).get(MODEL_ID_KEY) for m in models}
+    metas = {m: read_metadata(m) for m in models}
+    ids = {m: meta.get(MODEL_ID_KEY) for m, meta in metas.items()}
     if len(set(ids.values())) > 1:
         listed = ", ".join(f"{m.name}: {i or 'none'}" for m, i in ids.items())
         raise ModelFileError(
@@ -115,16 +117,18 @@ def ensure_one_export(models: list[Path]) -> None:
             f"(model ids {listed}); export them again into one directory (`slipmpc export`, "
             "then `slipmpc quantize` for int8)"
         )
+    return metas
 
 
-def slip_threshold(model: Path) -> float | None:
+def slip_threshold(model: Path, meta: dict[str, str] | None = None) -> float | None:
     """The calibrated slip threshold stored in ``model``'s metadata, if any.
 
     Training picks the largest threshold whose "slip anywhere in the horizon" recall on the
     validation split reaches 0.9 (the conservative operating point the paper asks for);
-    ``from_pretrained`` uses it unless ``threshold=`` is given.
+    ``from_pretrained`` uses it unless ``threshold=`` is given. ``meta``: the model's
+    metadata if already read.
     """
-    value = read_metadata(model).get(THRESHOLD_KEY)
+    value = (read_metadata(model) if meta is None else meta).get(THRESHOLD_KEY)
     if value is None:
         return None
     try:
@@ -138,11 +142,13 @@ def slip_threshold(model: Path) -> float | None:
     return threshold
 
 
-def with_calibrated_threshold(config: dict[str, Any], model: Path) -> dict[str, Any]:
+def with_calibrated_threshold(
+    config: dict[str, Any], model: Path, meta: dict[str, str] | None = None
+) -> dict[str, Any]:
     """``config`` with ``threshold`` from ``model``'s metadata unless it is already set."""
     if "threshold" in config:
         return config
-    calibrated = slip_threshold(model)
+    calibrated = slip_threshold(model, meta)
     return config if calibrated is None else {**config, "threshold": calibrated}
 
 
@@ -208,8 +214,8 @@ class ProactiveController:
             # 1, which is faster than the float fused graph.
             second, fused = int8_rollout(root, variant), None
         checks = [fused] if mode == "split" and fused is not None and fused.is_file() else []
-        ensure_one_export([first, second, *checks])
-        config = with_calibrated_threshold(config, second)
+        metas = ensure_one_export([first, second, *checks])  # read once, used twice
+        config = with_calibrated_threshold(config, second, metas[second])
         core = ControllerCore(
             str(onnxruntime_library()),
             mode,

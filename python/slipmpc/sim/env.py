@@ -16,7 +16,6 @@ Each :meth:`SlipEnv.step` executes one control period (default 50 ms = 25 physic
 from __future__ import annotations
 
 import math
-import numbers
 from dataclasses import dataclass, field
 
 import mujoco
@@ -40,6 +39,7 @@ from slipmpc.sim.tactile import (
     taxel_name,
 )
 from slipmpc.sim.trajectories import DEFAULT_GOAL, DEFAULT_START, reference_twists
+from slipmpc.sim.values import is_real
 
 #: Default constant grip force per finger (N) of the Franka-like gripper.
 DEFAULT_GRIP_FORCE = 6.0
@@ -91,8 +91,7 @@ class EnvConfig:
         positive = ("timestep", "control_period", "grasp_depth", "lift_height", "drop_distance")
         for key in (*positive, "approach_height", "yaw"):
             v = getattr(self, key)
-            real = isinstance(v, numbers.Real) and not isinstance(v, bool | np.bool_)
-            if not (real and math.isfinite(v) and (v > 0.0 or key not in positive)):
+            if not (is_real(v) and math.isfinite(v) and (v > 0.0 or key not in positive)):
                 rule = "a finite number > 0" if key in positive else "a finite number"
                 raise EnvError(f"EnvConfig.{key} must be {rule}, got {v!r}")
             # Plain floats: numpy scalars would not survive the data set's JSON manifest.
@@ -295,9 +294,7 @@ class SlipEnv:
             raise EnvError(f"start must be a finite [x, y, z] in m, got {start!r}")
         # Checked before any state changes: a NaN yaw failed deep in the IK (LinAlgError) with
         # the environment half switched to the new trial.
-        if yaw is not None and (
-            isinstance(yaw, bool) or not isinstance(yaw, numbers.Real) or not math.isfinite(yaw)
-        ):
+        if yaw is not None and not (is_real(yaw) and math.isfinite(yaw)):
             raise EnvError(f"yaw must be a finite angle in rad, got {yaw!r}")
         self.gripper = make_gripper(gripper, grip_force, cfg.timestep, cfg.gripper_params)
         self._load(obj)

@@ -15,12 +15,11 @@ positive = closing). They differ in how the applied force follows the command:
 from __future__ import annotations
 
 import math
-import numbers
 from collections import deque
 from dataclasses import dataclass
 from typing import Literal
 
-import numpy as np
+from slipmpc.sim.values import is_real
 
 GripperKind = Literal["franka", "mhz2"]
 GRIPPER_KINDS: tuple[str, ...] = ("franka", "mhz2")
@@ -58,8 +57,7 @@ class GripperParams:
 
 
 def _check_force(force: float, lo: float, hi: float) -> float:
-    # numbers.Real: numpy scalars (np.float32(6.0)) are forces too; bools are not.
-    if isinstance(force, bool | np.bool_) or not isinstance(force, numbers.Real):
+    if not is_real(force):  # numpy scalars (np.float32(6.0)) are forces too; bools are not
         raise GripperError(f"grip force must be a number (N), got {force!r}")
     f = float(force)
     if not math.isfinite(f):

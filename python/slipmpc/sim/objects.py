@@ -27,6 +27,8 @@ from typing import Any
 
 import numpy as np
 
+from slipmpc.sim.values import is_real
+
 #: Largest object width along the grip axis that fits between the open fingers (m).
 MAX_GRIP_WIDTH = 0.075
 #: Smallest object width the closed fingers can still squeeze (m).
@@ -161,7 +163,7 @@ class ObjectSpec:
 
 
 def _finite(name: str, key: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float | np.floating | np.integer):
+    if not is_real(value):
         raise ObjectSpecError(f"{name}: {key} must be a number, got {value!r}")
     v = float(value)
     if not math.isfinite(v):

@@ -28,11 +28,12 @@ Task motions between ``start`` and ``goal`` TCP positions (m):
 from __future__ import annotations
 
 import math
-import numbers
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+
+from slipmpc.sim.values import is_real
 
 PROFILES: tuple[str, ...] = ("trapezoid", "cubic", "quintic")
 MOTIONS: tuple[str, ...] = ("tm1", "tm2", "tm3")
@@ -205,9 +206,9 @@ def reference_twists(
         ("hold", hold, 0.0),
         ("lift", lift, 0.0),  # the apex of tm3 lies above the start/goal midpoint
     ):
-        if not (_is_real(val) and math.isfinite(val) and val >= lo):
+        if not (is_real(val) and math.isfinite(val) and val >= lo):
             raise TrajectoryError(f"{key} must be a finite number >= {lo}, got {val!r}")
-    if not (_is_real(yaw) and math.isfinite(yaw)):
+    if not (is_real(yaw) and math.isfinite(yaw)):
         raise TrajectoryError(f"yaw must be a finite angle in rad, got {yaw!r}")
     yaw, lift = float(yaw), float(lift)
     base = params or TrapezoidParams()
@@ -226,11 +227,6 @@ def reference_twists(
         for s, d in zip(segs, natural, strict=True)
     ]
     return _segments_twists(segs, profile, prm, dt, hold)
-
-
-def _is_real(value: object) -> bool:
-    """A real number, numpy's included, but not a bool (which Python counts as 0 or 1)."""
-    return isinstance(value, numbers.Real) and not isinstance(value, bool | np.bool_)
 
 
 def random_trapezoid_motion(
