@@ -13,6 +13,9 @@
 //! over the horizon, under an ensemble's upper bound). Otherwise, and so also when no plan in
 //! the bounds is predicted slip-free and none is clearly safer, the projected reference is
 //! executed: a bend the models cannot tell apart from the reference is not worth its risk.
+//! With [`OptimiserConfig::gentle_bends`] every candidate is also capped at the reference's
+//! largest acceleration over the horizon, so that no bend loads the grasp harder than the
+//! reference would, a harm the learned models may not see.
 
 use std::time::{Duration, Instant};
 
@@ -283,6 +286,9 @@ mod tests {
         let config = OptimiserConfig {
             samples: 64,
             elites: 8,
+            // The model calls a cruise unsafe; slowing it takes a deceleration the constant
+            // reference does not have (tested on its own below).
+            gentle_bends: false,
             ..OptimiserConfig::default()
         };
         let mut ctl = TrajectoryController::new(ContextSpeedLimit { limit: 0.0 }, &basis, config)?;
@@ -346,6 +352,7 @@ mod tests {
         for (margin, expect) in [(0.5, true), (0.7, false)] {
             let config = OptimiserConfig {
                 min_risk_reduction: margin,
+                gentle_bends: false,
                 ..OptimiserConfig::default()
             };
             let mut ctl =
@@ -460,5 +467,63 @@ mod tests {
         assert!(
             matches!(checked(plan), Err(SlipMpcError::NonFinite { what, index: 7, .. }) if what == "step output plan")
         );
+    }
+
+    #[test]
+    fn a_bend_that_accelerates_harder_than_the_reference_is_not_executed() -> Result<()> {
+        // A cruise at 0.3 m/s predicted to slip above 0.27 m/s: slowing it is safer by the
+        // models but takes a deceleration the reference does not have, so no gentle bend
+        // exists.
+        let basis = GaussianBasis::default();
+        let (mut t, r) = (vec![0.27_f32; 480], vec![0.0_f32; 60]);
+        t[0] = 0.27;
+        let observed = [0.3, 0.0, 0.0, 0.0, 0.0, 0.0];
+        for (gentle_bends, expect) in [(false, true), (true, false)] {
+            let config = OptimiserConfig {
+                gentle_bends,
+                ..OptimiserConfig::default()
+            };
+            let mut ctl =
+                TrajectoryController::new(ContextSpeedLimit { limit: 0.0 }, &basis, config)?;
+            let res = ctl.step(&t, &r, &reference(0.3), &observed)?;
+            assert_eq!(res.accepted, expect, "gentle {gentle_bends}: {res:?}");
+            if !expect {
+                assert_eq!(res.plan, reference(0.3));
+            }
+        }
+        Ok(())
+    }
+
+    #[test]
+    fn a_gentle_bend_is_executed() -> Result<()> {
+        // From rest, a ramp of 0.05 m/s per step (the bound) to 0.25 m/s, predicted to slip
+        // above 0.24 m/s: a gentler ramp to below the limit is found and executed.
+        let basis = GaussianBasis::default();
+        let ramp: Vec<f32> = (0..10)
+            .flat_map(|k| [(0.05 * (k + 1) as f32).min(0.25), 0.0, 0.0, 0.0, 0.0, 0.0])
+            .collect();
+        let (mut t, r) = (vec![0.0_f32; 480], vec![0.0_f32; 60]);
+        t[0] = 0.24;
+        let config = OptimiserConfig {
+            samples: 64,
+            elites: 8,
+            gentle_bends: true,
+            ..OptimiserConfig::default()
+        };
+        let mut ctl = TrajectoryController::new(ContextSpeedLimit { limit: 0.0 }, &basis, config)?;
+        let observed = [0.0; 6];
+        let res = ctl.step(&t, &r, &ramp, &observed)?;
+        assert!(res.accepted && res.feasible, "{res:?}");
+        // Within the caps: the ramp's 0.05 m/s per step (with the slack), and the floor for
+        // the angular part the ramp does not plan.
+        let [lin, ang] = crate::optimiser::peak_change(&res.plan, &observed);
+        let slack = 1.0 + crate::optimiser::GENTLE_SLACK;
+        assert!(lin <= 0.05 * slack + 1e-6, "{lin}");
+        assert!(
+            ang <= crate::optimiser::GENTLE_FLOOR * 0.4 / 3.0 + 1e-6,
+            "{ang}"
+        );
+        assert!(res.plan.chunks_exact(6).all(|row| row[0] <= 0.24));
+        Ok(())
     }
 }

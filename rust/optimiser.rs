@@ -74,6 +74,14 @@ pub struct OptimiserConfig {
     /// How much lower a bent plan's predicted slip (its largest over the horizon) must be than
     /// the reference's for the controller to execute it instead of the reference.
     pub min_risk_reduction: f64,
+    /// Plans never accelerate the hand much harder than the reference plans to: every
+    /// candidate's twist change per step, and the projected reference's, is capped as a norm
+    /// (linear and angular apart) at the reference's own largest change over the horizon, its
+    /// change since the last step included ([`Optimiser::gentle_caps`]). The grasp's load is
+    /// the object's inertia times the hand's acceleration (and gravity), so neither a bend nor
+    /// the return to the reference after one loads it harder than the plan would, whatever the
+    /// learned models predict.
+    pub gentle_bends: bool,
 }
 
 /// Most candidates per iteration: 1000× a real-time budget, and the most whose buffers (and
@@ -123,6 +131,9 @@ impl Default for OptimiserConfig {
             // The best margin of the tuning grid on the training objects with the shipped defaults
             // (int8, 40 samples; docs/results/tuning/tune.md).
             min_risk_reduction: 0.3,
+            // Off for the proactive controller: on the training objects its bends avoid more
+            // slip uncapped (docs/results/tuning/tune.md); the reactive controller turns it on.
+            gentle_bends: false,
         }
     }
 }
@@ -299,10 +310,43 @@ struct Elite {
     score: Score,
 }
 
+/// Slack of the gentle caps over the reference's planned change: the arm's tracking error, as
+/// the first step is measured from the observed twist, not the last command.
+pub const GENTLE_SLACK: f32 = 0.25;
+/// The gentle caps' floor, a fraction of the smallest acceleration bound of each part.
+pub const GENTLE_FLOOR: f32 = 0.2;
+
+/// The largest twist change per control step of `plan` (`[c][6]`), the first measured from
+/// `observed`: `[linear (m/s), angular (rad/s)]`, each the norm of its three components.
+pub fn peak_change(plan: &[f32], observed: &[f32; 6]) -> [f32; 2] {
+    let mut previous = observed;
+    let mut peak = [0.0_f32; 2];
+    for row in plan.chunks_exact(TWIST_DIM) {
+        for (part, p) in peak.iter_mut().enumerate() {
+            let d = (0..3)
+                .map(|j| {
+                    let k = 3 * part + j;
+                    (row[k] - previous[k]).powi(2)
+                })
+                .sum::<f32>()
+                .sqrt();
+            *p = p.max(d);
+        }
+        previous = row.try_into().unwrap_or(previous);
+    }
+    peak
+}
+
 /// Sampling optimiser with buffers sized once for the largest population.
 #[derive(Debug)]
 pub struct Optimiser {
     config: OptimiserConfig,
+    /// With gentle bends, the caps of every plan's changes in the current step.
+    change_caps: Option<[f32; 2]>,
+    /// The first row of the last step's reference, for the change it plans into this one.
+    last_reference: Option<[f32; 6]>,
+    /// The first row of this step's reference.
+    this_reference: Option<[f32; 6]>,
     bounds: AccelerationBounds<f32>,
     modulator: Modulator<f32>,
     n_basis: usize,
@@ -340,6 +384,9 @@ impl Optimiser {
             noise_amplitude: noise_amplitudes(n, config.noise_colour),
             noise_coeffs: vec![(0.0, 0.0); n / 2 + 1],
             bounds,
+            change_caps: None,
+            last_reference: None,
+            this_reference: None,
             n_basis: n,
             horizon: c,
             rng,
@@ -371,6 +418,8 @@ impl Optimiser {
     /// Forgets the warm start and re-seeds the sampler: the next call behaves like the first.
     pub fn reset(&mut self) {
         self.previous = None;
+        self.last_reference = None;
+        self.this_reference = None;
         self.rng = Xoshiro256PlusPlus::seed_from_u64(self.config.seed);
     }
 
@@ -379,16 +428,53 @@ impl Optimiser {
         self.previous = None;
     }
 
-    /// The reference projected onto the bounds from `observed`, `[c][6]`: what the fast path
-    /// executes.
+    /// With gentle bends, the caps `[m/s, rad/s]` per step of every plan's changes for
+    /// `reference` (`[c][6]`): its largest change between consecutive rows, and from the last
+    /// step's reference to its first row, with [`GENTLE_SLACK`] for the arm's tracking error
+    /// (the first step is measured from the observed twist), and never below
+    /// [`GENTLE_FLOOR`] of the bounds, so that a hand behind a cruise can still return to it.
+    /// `None` without gentle bends.
+    pub fn gentle_caps(&self, reference: &[f32]) -> Option<[f32; 2]> {
+        if !self.config.gentle_bends || reference.len() < TWIST_DIM {
+            return None;
+        }
+        let first: [f32; 6] = reference[..TWIST_DIM].try_into().ok()?;
+        let mut peak = peak_change(&reference[TWIST_DIM..], &first);
+        if let Some(last) = &self.last_reference {
+            let into = peak_change(&first, last);
+            peak = [peak[0].max(into[0]), peak[1].max(into[1])];
+        }
+        let floor = |part: usize| {
+            (3 * part..3 * part + 3)
+                .map(|j| self.bounds.upper()[j].min(-self.bounds.lower()[j]))
+                .fold(f32::INFINITY, f32::min)
+                * GENTLE_FLOOR
+        };
+        Some([
+            (peak[0] * (1.0 + GENTLE_SLACK)).max(floor(0)),
+            (peak[1] * (1.0 + GENTLE_SLACK)).max(floor(1)),
+        ])
+    }
+
+    /// The reference projected onto the bounds from `observed` (with gentle bends, also onto
+    /// [`Self::gentle_caps`]), `[c][6]`: what the fast path executes. Call once per control
+    /// step, before [`Self::optimise`]: it records the reference for the next step's caps.
     pub fn projected_reference(
         &mut self,
         reference: &[f32],
         observed: &[f32; 6],
     ) -> Result<Vec<f32>> {
         self.modulator.set_reference(reference)?;
+        self.last_reference = self.this_reference.take();
+        self.this_reference = reference[..TWIST_DIM].try_into().ok();
+        self.change_caps = self.gentle_caps(reference);
         let mut plan = reference.to_vec();
-        self.bounds.project_in_place(&mut plan, observed);
+        match self.change_caps {
+            Some(caps) => self
+                .bounds
+                .project_capped_in_place(&mut plan, observed, caps),
+            None => self.bounds.project_in_place(&mut plan, observed),
+        }
         Ok(plan)
     }
 
@@ -401,6 +487,7 @@ impl Optimiser {
     ) -> Result<Solution> {
         ensure_finite("observed", observed)?;
         self.modulator.set_reference(reference)?;
+        self.change_caps = self.gentle_caps(reference);
         let n = self.n_basis;
         let c = self.horizon;
         let wl = n * TWIST_DIM;
@@ -545,7 +632,16 @@ impl Optimiser {
         let weights = &self.weights[..count * wl];
         let plans = &mut self.plans[..count * tl];
         self.modulator.modulate_batch_into(weights, plans)?;
-        self.bounds.project_batch_in_place(plans, c, observed)?;
+        match self.change_caps {
+            Some(caps) => {
+                for plan in plans.chunks_exact_mut(tl) {
+                    self.bounds.project_capped_in_place(plan, observed, caps);
+                }
+            }
+            None => {
+                self.bounds.project_batch_in_place(plans, c, observed)?;
+            }
+        }
         let slip = &mut self.slip[..count * c];
         evaluator.evaluate(plans, count, slip)?;
         ensure_probabilities(slip)?;
@@ -738,6 +834,9 @@ mod tests {
             lower: [-1.0; 6],
             upper: [1.0; 6],
             warm_start: true,
+            // The speed-limit model wants a cruise slowed, which takes a deceleration the
+            // constant reference does not have: the search itself is under test here.
+            gentle_bends: false,
             ..OptimiserConfig::default()
         };
         let mut opt = Optimiser::new(&basis, config)?;
@@ -786,6 +885,7 @@ mod tests {
             samples: 64,
             elites: 8,
             min_risk_reduction: 0.05,
+            gentle_bends: false,
             ..OptimiserConfig::default()
         };
         let mut a = Optimiser::new(&basis, config.clone())?;
@@ -838,6 +938,58 @@ mod tests {
                     (var - 1.0).abs() < 0.1,
                     "n {n}, beta {beta}: variance {var}"
                 );
+            }
+        }
+    }
+
+    #[test]
+    fn peak_change_of_a_hand_made_plan() {
+        // From rest: +0.03 m/s in x, then +0.04 in y (norm 0.05 on the third step with the
+        // x change), angular 0.1 rad/s about z once.
+        let plan = [
+            [0.03, 0.0, 0.0, 0.0, 0.0, 0.0],
+            [0.03, 0.04, 0.0, 0.0, 0.0, 0.1],
+            [0.0, 0.0, 0.0, 0.0, 0.0, 0.1],
+        ]
+        .concat();
+        let [lin, ang] = peak_change(&plan, &[0.0; 6]);
+        assert!((lin - 0.05).abs() < 1e-6, "{lin}");
+        assert!((ang - 0.1).abs() < 1e-6, "{ang}");
+        // Measured from the observed twist: starting at 0.03 m/s, the first step is no change.
+        let [lin, _] = peak_change(&plan[..6], &[0.03, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        assert_eq!(lin, 0.0);
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(24))]
+        /// With gentle bends neither the solution nor the projected reference changes the twist
+        /// per step beyond the gentle caps, linear and angular, whatever the reference.
+        #[test]
+        fn a_gentle_solution_is_no_harder_than_the_reference(
+            speeds in prop::collection::vec(0.0_f32..0.4, 10),
+            turn in -0.3_f32..0.3,
+            limit in 0.05_f32..0.35,
+            seed in 0_u64..1000,
+        ) {
+            let basis = GaussianBasis::default();
+            let config = OptimiserConfig { seed, gentle_bends: true, ..OptimiserConfig::default() };
+            let fail = |e: SlipMpcError| TestCaseError::fail(e.to_string());
+            let mut opt = Optimiser::new(&basis, config).map_err(fail)?;
+            let reference: Vec<f32> = speeds
+                .iter()
+                .flat_map(|&v| [v, 0.5 * v, 0.0, 0.0, 0.0, turn])
+                .collect();
+            let observed = [0.1, 0.0, 0.0, 0.0, 0.0, 0.0];
+            let mut eval = SpeedLimit { limit, calls: 0 };
+            let want = opt.gentle_caps(&reference).ok_or_else(|| fail(SlipMpcError::parameter("gentle_bends", "on", false)))?;
+            let s = opt.optimise(&mut eval, &reference, &observed).map_err(fail)?;
+            let projected = opt.projected_reference(&reference, &observed).map_err(fail)?;
+            let got = peak_change(&s.plan, &observed);
+            let fast = peak_change(&projected, &observed);
+            prop_assert!(opt.bounds().holds(&s.plan, &observed, 1e-6));
+            for part in 0..2 {
+                prop_assert!(got[part] <= want[part] * (1.0 + 1e-5) + 1e-7, "{got:?} {want:?}");
+                prop_assert!(fast[part] <= want[part] * (1.0 + 1e-5) + 1e-7, "{fast:?} {want:?}");
             }
         }
     }

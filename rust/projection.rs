@@ -74,6 +74,46 @@ impl<T: Real> AccelerationBounds<T> {
         }
     }
 
+    /// Projects one trajectory `[c][6]` in place onto the bounds and, in the same walk, caps the
+    /// norm of each step's linear and angular change at `caps` (`[m/s, rad/s]` per step,
+    /// `≥ 0`): a change beyond a cap is scaled down along its own direction. A step within
+    /// both is left bit for bit as it was.
+    #[inline]
+    pub fn project_capped_in_place(&self, trajectory: &mut [T], observed: &[T; 6], caps: [T; 2]) {
+        let mut previous = *observed;
+        for row in trajectory.chunks_exact_mut(TWIST_DIM) {
+            let mut change = [T::ZERO; 6];
+            let mut moved = [false; 6];
+            for j in 0..TWIST_DIM {
+                let c = row[j] - previous[j];
+                change[j] = c.clamp_to(self.lower[j], self.upper[j]);
+                moved[j] = change[j] != c;
+            }
+            for (part, &cap) in caps.iter().enumerate() {
+                let block = 3 * part..3 * part + 3;
+                let norm = change[block.clone()]
+                    .iter()
+                    .map(|&v| v * v)
+                    .fold(T::ZERO, |a, b| a + b)
+                    .sqrt();
+                if norm > cap {
+                    let scale = cap / norm;
+                    for j in block {
+                        change[j] *= scale;
+                        moved[j] = true;
+                    }
+                }
+            }
+            // Only what was clamped or scaled is rewritten (as the plain projection does).
+            for j in 0..TWIST_DIM {
+                if moved[j] {
+                    row[j] = previous[j] + change[j];
+                }
+            }
+            previous.copy_from_slice(row);
+        }
+    }
+
     /// Projects `N` trajectories `[N][horizon][6]` in place, all from the same observed twist.
     pub fn project_batch_in_place(
         &self,
@@ -149,6 +189,39 @@ mod tests {
     }
 
     proptest! {
+        #[test]
+        fn capped_changes_hold_and_a_plan_within_them_is_untouched(
+            traj in prop::collection::vec(-3.0_f64..3.0, 60),
+            observed in prop::array::uniform6(-3.0_f64..3.0),
+            bounds in bounds_strategy(),
+            caps in prop::array::uniform2(0.0_f64..2.0),
+        ) {
+            let mut once = traj.clone();
+            bounds.project_capped_in_place(&mut once, &observed, caps);
+            prop_assert!(bounds.holds(&once, &observed, 1e-9));
+            let mut previous = observed;
+            for row in once.chunks_exact(6) {
+                for part in 0..2 {
+                    let norm = (0..3)
+                        .map(|j| (row[3 * part + j] - previous[3 * part + j]).powi(2))
+                        .sum::<f64>()
+                        .sqrt();
+                    prop_assert!(norm <= caps[part] + 1e-9, "{norm} > {}", caps[part]);
+                }
+                previous.copy_from_slice(row);
+            }
+            let mut twice = once.clone();
+            bounds.project_capped_in_place(&mut twice, &observed, caps);
+            for (a, b) in once.iter().zip(&twice) {
+                prop_assert!((a - b).abs() <= 1e-9, "{a} {b}");
+            }
+            // Infinite caps are the plain projection, bit for bit.
+            let (mut plain, mut open) = (traj.clone(), traj);
+            bounds.project_in_place(&mut plain, &observed);
+            bounds.project_capped_in_place(&mut open, &observed, [f64::INFINITY; 2]);
+            prop_assert_eq!(plain, open);
+        }
+
         #[test]
         fn bounds_always_hold_and_projection_is_idempotent(
             traj in prop::collection::vec(-3.0_f64..3.0, 60),

@@ -740,6 +740,8 @@ optimiser_config! {
     uncertainty: f64 = number;
     /// How much lower a bent plan's largest predicted slip must be than the reference's for it to be executed.
     min_risk_reduction: f64 = number;
+    /// A bend may not accelerate the hand harder than the reference (its largest twist change per step over the horizon, linear and angular).
+    gentle_bends: bool = flag;
     /// Basis functions n.
     n_basis: usize = |k: &str, v: &Bound<'_, PyAny>| count_in(k, v, MAX_N_BASIS);
     /// Horizon c in control steps.
@@ -769,6 +771,7 @@ impl Default for PyOptimiserConfig {
             seed: c.seed,
             uncertainty: c.uncertainty,
             min_risk_reduction: c.min_risk_reduction,
+            gentle_bends: c.gentle_bends,
             n_basis: b.n_basis(),
             horizon: b.horizon(),
             width: b.width(),
@@ -798,6 +801,7 @@ impl PyOptimiserConfig {
             seed: self.seed,
             uncertainty: self.uncertainty,
             min_risk_reduction: self.min_risk_reduction,
+            gentle_bends: self.gentle_bends,
         };
         c.validate()?;
         Ok((

@@ -128,6 +128,48 @@ def test_full_optimisation_is_consistent_and_bounded(models: Path):
     assert np.all(steps <= np.array(ctl.config.upper) + 1e-6)
 
 
+def _peak_change(plan: np.ndarray, observed: np.ndarray) -> np.ndarray:
+    """[linear m/s, angular rad/s]: the largest norm of a step's twist change."""
+    d = np.diff(np.vstack([observed, plan]).astype(np.float64), axis=0)
+    return np.array(
+        [np.linalg.norm(d[:, :3], axis=1).max(), np.linalg.norm(d[:, 3:], axis=1).max()]
+    )
+
+
+def _gentle_caps(reference: np.ndarray, config: slipmpc.OptimiserConfig) -> np.ndarray:
+    """The caps of the first step (no last reference): the reference's own largest change
+    between rows + 25 %, at least a fifth of the smallest bound of each part."""
+    bound = np.minimum(np.array(config.upper), -np.array(config.lower))
+    floor = 0.2 * np.array([bound[:3].min(), bound[3:].min()])
+    return np.maximum(_peak_change(reference[1:], reference[0]) * 1.25, floor)
+
+
+def test_gentle_bends_never_accelerate_harder_than_the_reference(models: Path):
+    """Bends accepted at margin 0 on random contexts: with gentle bends no plan changes its
+    twist per step beyond the gentle caps (the reference's own largest change, +25 %); without,
+    some do."""
+    harder = 0
+    for seed in range(8):
+        tactile, robot, _, observed = inputs(seed)
+        # A reference that speeds up and turns, from the observed twist.
+        ramp = np.linspace(0.0, 1.0, 10, dtype=np.float32)[:, None]
+        reference = observed + ramp * np.array([0.3, 0.1, 0.0, 0.0, 0.0, 0.3], np.float32)
+        for gentle in (True, False):
+            ctl = ProactiveController.from_pretrained(
+                models, threshold=0.05, min_risk_reduction=0, gentle_bends=gentle, seed=seed
+            )
+            r = ctl.step(tactile, robot, reference, observed)
+            assert r.optimised
+            assert r.accepted
+            want = _gentle_caps(reference, ctl.config)
+            got = _peak_change(r.plan, observed)
+            if gentle:
+                assert np.all(got <= want * (1 + 1e-5) + 1e-6), (seed, got, want)
+            else:
+                harder += bool(np.any(got > want * (1 + 1e-5) + 1e-6))
+    assert harder > 0
+
+
 def test_same_seed_same_result_and_reset(models: Path):
     tactile, robot, reference, observed = inputs(2)
 
@@ -195,6 +237,12 @@ def test_config_round_trip_and_bad_config(models: Path):
         ProactiveController.from_pretrained(models, threads=0)
     with pytest.raises(ParameterError, match="horizon"):
         ProactiveController.from_pretrained(models, horizon=8)
+    assert default.gentle_bends is False  # the proactive default; reactive turns it on
+    assert default.replace(gentle_bends=True).gentle_bends
+    assert ReactiveTrajectoryController.from_pretrained(models).config.gentle_bends
+    assert ProactiveController.from_pretrained(models).config.gentle_bends is False
+    with pytest.raises(ParameterError, match="gentle_bends"):
+        default.replace(gentle_bends="yes")  # type: ignore[arg-type]
 
 
 @pytest.mark.parametrize(

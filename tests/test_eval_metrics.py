@@ -160,3 +160,17 @@ def test_trial_grip_force_is_the_gentle_grasp_unless_given() -> None:
     info = TrialInfo("Tea", "tm1", "cubic", np.zeros((3, 6)))
     assert info.safe_force == float("inf")
     assert info.grip_force == 0.0
+
+
+def test_condition_means_pair_the_repeats_of_a_condition() -> None:
+    """Tuning's worse/better counts: mean RTS per condition over its repeats (seeds)."""
+    from slipmpc.eval.experiments import _condition_means
+    from slipmpc.eval.parallel import Job, TrialResult
+
+    def result(obj: str, seed: int, rts: int) -> TrialResult:
+        spec = TrialSpec(obj, "tm1", "quintic", seed=seed)
+        return TrialResult(Job("proactive", spec), {"rts": rts})
+
+    trials = [result("Grissini", 100, 2), result("Grissini", 101, 1), result("Rice", 100, 0)]
+    means = _condition_means(trials)
+    assert {k[0]: v for k, v in means.items()} == {"Grissini": 1.5, "Rice": 0.0}

@@ -213,6 +213,7 @@ class _Settings(TypedDict, total=False):
     seed: int
     uncertainty: float
     min_risk_reduction: float
+    gentle_bends: bool
     n_basis: int
     horizon: int
     width: float
@@ -283,6 +284,14 @@ class OptimiserConfig:
     def min_risk_reduction(self) -> float:
         """How much lower a bent plan's largest predicted slip must be than the reference's for
         it to be executed instead of the reference (default 0.3)."""
+    @property
+    def gentle_bends(self) -> bool:
+        """Cap every plan's twist change per step (its norm, linear and angular apart), the
+        projected reference's included, at the reference's own largest change over the
+        horizon and since the last step (+25 % for the arm's tracking error, at least a fifth
+        of the bounds), so that neither a bend nor the return to the reference after one
+        accelerates the hand, and loads the grasp, much harder than the plan would (default
+        False; ``ReactiveTrajectoryController.from_pretrained`` turns it on)."""
     @property
     def n_basis(self) -> int:
         """Basis functions n (default 3)."""

@@ -262,10 +262,13 @@ class ReactiveTrajectoryController(_TrajectoryController):
         Takes the same ``config`` and settings as :meth:`ProactiveController.from_pretrained`,
         except that ``min_risk_reduction`` defaults to 0: the acceleration rule has no model of
         a bend's consequences to demand a margin of, so a bend that keeps the hand's
-        acceleration lower replaces the reference whenever it is no worse by the rule.
+        acceleration lower replaces the reference whenever it is no worse by the rule; and
+        ``gentle_bends`` defaults to True (tuned on the training objects: capped at the
+        reference's own acceleration, its bends cause less slip than they avoid less often).
         """
-        if config is None and "min_risk_reduction" not in overrides:
-            overrides = {"min_risk_reduction": 0.0, **overrides}
+        if config is None:
+            defaults = {"min_risk_reduction": 0.0, "gentle_bends": True}
+            overrides = {**defaults, **overrides}
         settings = _settings(config, overrides)
         root = mf.models_dir_or_default(models_dir)
         classifier = root / mf.file_name("slip_classifier", variant)

@@ -652,17 +652,20 @@ GRIP_GRID: dict[str, tuple[Any, ...]] = {
 without slip before the force is lowered again (0: never)."""
 TRAJ_GRID: dict[str, tuple[Any, ...]] = {
     "min_risk_reduction": (0.05, 0.15, 0.3),
-    "uncertainty": (None, 0.0, 1.0, 2.0),
+    "uncertainty": (None, 1.0),
+    "gentle_bends": (True, False),
 }
 """The proactive controller's margin of predicted safety a bend must win by × how plans are
 scored: None, the single classifier; a number, κ of the slip ensemble's bound mean + κ·std
-(0: the members' mean)."""
+(κ 0 and 2 ranked below κ 1 at the shipped margin in earlier grids) × gentle bends (plans
+capped at the reference's own largest acceleration) or any plan in the bounds."""
 REACTIVE_GRID: dict[str, tuple[Any, ...]] = {
     "bound": (0.05, 0.1),
     "threshold": (None, 0.5),
+    "gentle_bends": (True, False),
 }
 """The reactive trajectory controller's per-step linear bound (m/s; angular 8/3 of it) ×
-detection threshold."""
+detection threshold × gentle bends or any plan in the bounds."""
 NARROW_SEARCH: dict[str, Any] = {
     "initial_std": list(OptimiserConfig().initial_std),
     "warm_start": False,
@@ -711,14 +714,26 @@ def _label(ov: dict[str, Any]) -> str:
             parts.append(f"ensemble, κ {t.get('uncertainty', 1.0):g}")
         elif "min_risk_reduction" in t:
             parts.append("single classifier")
+        if "gentle_bends" in t:
+            parts.append("gentle bends" if t["gentle_bends"] else "any bend in the bounds")
         return ", ".join(parts) or "defaults"
     return "reference as is"
 
 
+def _condition_means(results: Sequence[TrialResult]) -> dict[tuple[str, ...], float]:
+    """Mean RTS per condition (object, motion, profile, poses) over its repeats."""
+    by: dict[tuple[str, ...], list[float]] = {}
+    for r in results:
+        by.setdefault(_condition_key(r), []).append(float(r.metrics["rts"]))
+    return {k: float(np.mean(v)) for k, v in by.items()}
+
+
 def tune(cfg: ExperimentConfig) -> dict[str, Any]:
     """Grids on *training* objects: grip force (force step × threshold × release), reactive
-    trajectory modulation (bound × threshold) and the proactive controller (margin × κ); ranks
-    by mean RTS, then MOR, then DRT."""
+    trajectory modulation (bound × threshold × gentle bends) and the proactive controller
+    (margin × κ × gentle bends); ranks by mean RTS, then MOR, then DRT, and counts the
+    conditions in which each setting is worse or better than open loop (paired, mean over
+    repeats)."""
     objects = cfg.objects or TUNE_OBJECTS
     motions = cfg.motions or MOTIONS
     profiles = cfg.profiles or ("trapezoid", "quintic")
@@ -732,17 +747,20 @@ def tune(cfg: ExperimentConfig) -> dict[str, Any]:
             for rel in GRIP_GRID["release_after"]:
                 grip = {"force_step": fs, "threshold": th, "release_after": rel}
                 grid.append(("grip-force", {"grip": grip}))
-    for b in REACTIVE_GRID["bound"]:
-        for th in REACTIVE_GRID["threshold"]:
-            traj = {**_bounds(b), **({} if th is None else {"threshold": th})}
-            grid.append(("reactive-traj", {"trajectory": traj}))
-    for margin in TRAJ_GRID["min_risk_reduction"]:
-        for kappa in TRAJ_GRID["uncertainty"]:
-            if kappa is None:
-                grid.append(("proactive", {"trajectory": {"min_risk_reduction": margin}}))
-            else:
-                traj = {"min_risk_reduction": margin, "uncertainty": kappa}
-                grid.append(("proactive", {"ensemble": True, "trajectory": traj}))
+    for gentle in REACTIVE_GRID["gentle_bends"]:
+        for b in REACTIVE_GRID["bound"]:
+            for th in REACTIVE_GRID["threshold"]:
+                traj = {**_bounds(b), **({} if th is None else {"threshold": th})}
+                grid.append(("reactive-traj", {"trajectory": {**traj, "gentle_bends": gentle}}))
+    for gentle in TRAJ_GRID["gentle_bends"]:
+        for margin in TRAJ_GRID["min_risk_reduction"]:
+            for kappa in TRAJ_GRID["uncertainty"]:
+                traj = {"min_risk_reduction": margin, "gentle_bends": gentle}
+                if kappa is None:
+                    grid.append(("proactive", {"trajectory": traj}))
+                else:
+                    traj = {**traj, "uncertainty": kappa}
+                    grid.append(("proactive", {"ensemble": True, "trajectory": traj}))
     # The ablation: the bounds alone. Listed with the proactive rows, never chosen as best.
     ablation = [("proactive", {"trajectory": {"threshold": PROJECTION_ONLY}})]
     grid += ablation
@@ -763,21 +781,32 @@ def tune(cfg: ExperimentConfig) -> dict[str, Any]:
         for p in profiles
     ]
     results, wall = _run(cfg, jobs, "tune")
+    open_loop = _condition_means([r for r in results if r.job.controller == "open-loop"])
     table: dict[str, list[dict[str, Any]]] = {}
     for c, ov in [("open-loop", {}), *grid]:
         text = json.dumps(ov, sort_keys=True)
-        rows = [r.metrics for r in results if r.job.controller == c and r.job.tag == text]
-        s = aggregate(rows)
+        picked = [r for r in results if r.job.controller == c and r.job.tag == text]
+        s = aggregate([r.metrics for r in picked])
+        means = _condition_means(picked)
         table.setdefault(c, []).append(
-            {"overrides": ov, **{k: v.mean for k, v in s.items()}, "trials": len(rows)}
+            {
+                "overrides": ov,
+                **{k: v.mean for k, v in s.items()},
+                "trials": len(picked),
+                "conditions": len(means),
+                "worse_than_open_loop": sum(means[k] > open_loop[k] for k in means),
+                "better_than_open_loop": sum(means[k] < open_loop[k] for k in means),
+            }
         )
     best: dict[str, Any] = {}
     md = [
         "# Tuning on training objects\n",
         f"Objects {list(objects)}, motions {[motion_label(m) for m in motions]}, profiles "
         f"{list(profiles)}, {repeats} repeat(s), seeds from 100; {len(jobs)} trials, "
-        f"{wall / 60:.1f} min. Ranked by mean RTS, then MOR, then DRT; 'projection only' rows "
-        "are the ablation (the bounds without any prediction), never chosen.\n",
+        f"{wall / 60:.1f} min. Ranked by mean RTS, then MOR, then DRT. 'Worse / better': "
+        "the conditions (object × motion × profile) in which a setting's mean RTS over the "
+        "repeats is above / below open loop's. 'Projection only' rows are the ablation (the "
+        "bounds without any prediction), never chosen.\n",
     ]
     ablations = [json.dumps(ov, sort_keys=True) for _, ov in ablation]
     for c, entries in table.items():
@@ -789,11 +818,13 @@ def tune(cfg: ExperimentConfig) -> dict[str, Any]:
         )
         md.append(f"\n## {LABELS[c]}\n")
         md.append(
-            "| settings | RTS | MOR (°) | DRT | ET (ms) | overrun |\n|---|---|---|---|---|---|"
+            "| settings | worse / better | RTS | MOR (°) | DRT | ET (ms) | overrun |\n"
+            "|---|---|---|---|---|---|---|"
         )
         for e in entries:
             md.append(
-                f"| {_label(e['overrides'])} | {e['rts']:.2f} | {e['mor_deg']:.2f} | "
+                f"| {_label(e['overrides'])} | {e['worse_than_open_loop']} / "
+                f"{e['better_than_open_loop']} | {e['rts']:.2f} | {e['mor_deg']:.2f} | "
                 f"{e['drt']:.2f} | {e['et_ms']:.2f} | {e['overrun']:.2f} |"
             )
     payload = {
