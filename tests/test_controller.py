@@ -201,9 +201,19 @@ def test_reactive_controller_acts_only_on_detected_slip(models: Path):
     assert r.feasible
     # Steps that keep accelerating carry the current slip probability, the others 0.
     assert set(np.unique(r.slip_prob)) <= {0.0, np.float32(prob_now)}
-    alarmed = ReactiveTrajectoryController.from_pretrained(models, threshold=prob_now / 2)
+    # Gentle bends off: the rule scores the steps that accelerate, and from this random observed
+    # twist the gentle caps (the constant reference plans no change) leave none that does.
+    alarmed = ReactiveTrajectoryController.from_pretrained(
+        models, threshold=prob_now / 2, gentle_bends=False
+    )
     r = alarmed.step(tactile, robot, reference, observed)
     assert r.optimised
+    gentle = ReactiveTrajectoryController.from_pretrained(models, threshold=prob_now / 2)
+    r = gentle.step(tactile, robot, reference, observed)
+    assert not r.optimised
+    assert np.all(
+        np.linalg.norm(np.diff(np.vstack([observed, r.plan])[:, :3], axis=0), axis=1) <= 0.01 + 1e-6
+    )
     assert alarmed.mode == "reactive"
 
 
