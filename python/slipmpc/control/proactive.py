@@ -264,7 +264,8 @@ class ReactiveTrajectoryController(_TrajectoryController):
         a bend's consequences to demand a margin of, so a bend that keeps the hand's
         acceleration lower replaces the reference whenever it is no worse by the rule; and
         ``gentle_bends`` defaults to True (tuned on the training objects: capped at the
-        reference's own acceleration, its bends cause less slip than they avoid less often).
+        reference's own acceleration, its bends and its returns to the reference after them
+        made the object slip more than open loop in fewer conditions, and less overall).
         """
         if config is None:
             defaults = {"min_risk_reduction": 0.0, "gentle_bends": True}
