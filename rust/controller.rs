@@ -341,27 +341,31 @@ mod tests {
         Ok(())
     }
 
+    /// One step of a 0.3 m/s cruise predicted to slip above 0.27 m/s (slowing below the limit
+    /// lowers the slip from 0.8 to 0.2) under `config`: whether a bend replaced the reference
+    /// (when not, the plan must be the reference, unbent).
+    fn cruise_bend_accepted(config: OptimiserConfig) -> Result<bool> {
+        let basis = GaussianBasis::default();
+        let (t, r) = (vec![0.27_f32; 480], vec![0.0_f32; 60]);
+        let observed = [0.3, 0.0, 0.0, 0.0, 0.0, 0.0];
+        let mut ctl = TrajectoryController::new(ContextSpeedLimit { limit: 0.0 }, &basis, config)?;
+        let res = ctl.step(&t, &r, &reference(0.3), &observed)?;
+        if !res.accepted {
+            assert_eq!(res.plan, reference(0.3), "{res:?}");
+        }
+        Ok(res.accepted)
+    }
+
     #[test]
     fn a_bend_must_be_safer_by_the_margin() -> Result<()> {
-        // Slowing below the limit lowers the slip from 0.8 to 0.2: accepted at a margin of
-        // 0.5, refused at 0.7 (a reduction of 0.6 is not enough).
-        let basis = GaussianBasis::default();
-        let (mut t, r) = (vec![0.27_f32; 480], vec![0.0_f32; 60]);
-        t[0] = 0.27;
-        let observed = [0.3, 0.0, 0.0, 0.0, 0.0, 0.0];
+        // Accepted at a margin of 0.5, refused at 0.7 (a reduction of 0.6 is not enough).
         for (margin, expect) in [(0.5, true), (0.7, false)] {
             let config = OptimiserConfig {
                 min_risk_reduction: margin,
                 gentle_bends: false,
                 ..OptimiserConfig::default()
             };
-            let mut ctl =
-                TrajectoryController::new(ContextSpeedLimit { limit: 0.0 }, &basis, config)?;
-            let res = ctl.step(&t, &r, &reference(0.3), &observed)?;
-            assert_eq!(res.accepted, expect, "margin {margin}: {res:?}");
-            if !expect {
-                assert_eq!(res.plan, reference(0.3));
-            }
+            assert_eq!(cruise_bend_accepted(config)?, expect, "margin {margin}");
         }
         Ok(())
     }
@@ -471,25 +475,18 @@ mod tests {
 
     #[test]
     fn a_bend_that_accelerates_harder_than_the_reference_is_not_executed() -> Result<()> {
-        // A cruise at 0.3 m/s predicted to slip above 0.27 m/s: slowing it is safer by the
-        // models but takes a deceleration the reference does not have, so no gentle bend
-        // exists.
-        let basis = GaussianBasis::default();
-        let (mut t, r) = (vec![0.27_f32; 480], vec![0.0_f32; 60]);
-        t[0] = 0.27;
-        let observed = [0.3, 0.0, 0.0, 0.0, 0.0, 0.0];
+        // Slowing the cruise is safer by the models but takes a deceleration the reference
+        // does not have, so no gentle bend exists.
         for (gentle_bends, expect) in [(false, true), (true, false)] {
             let config = OptimiserConfig {
                 gentle_bends,
                 ..OptimiserConfig::default()
             };
-            let mut ctl =
-                TrajectoryController::new(ContextSpeedLimit { limit: 0.0 }, &basis, config)?;
-            let res = ctl.step(&t, &r, &reference(0.3), &observed)?;
-            assert_eq!(res.accepted, expect, "gentle {gentle_bends}: {res:?}");
-            if !expect {
-                assert_eq!(res.plan, reference(0.3));
-            }
+            assert_eq!(
+                cruise_bend_accepted(config)?,
+                expect,
+                "gentle {gentle_bends}"
+            );
         }
         Ok(())
     }
