@@ -13,6 +13,8 @@
 //! over the horizon, under an ensemble's upper bound). Otherwise, and so also when no plan in
 //! the bounds is predicted slip-free and none is clearly safer, the projected reference is
 //! executed: a bend the models cannot tell apart from the reference is not worth its risk.
+//! [`TrajectoryController::follow`] executes the projected reference without optimising (for
+//! when there is nothing planned left to bend, e.g. at the goal).
 //! With [`OptimiserConfig::gentle_bends`] every candidate is also capped at the reference's
 //! largest acceleration over the horizon, so that no bend loads the grasp harder than the
 //! reference would, a harm the learned models may not see.
@@ -131,48 +133,11 @@ impl<M: ContextualSlipModel> TrajectoryController<M> {
         observed: &[f32],
     ) -> Result<StepResult> {
         let start = Instant::now();
-        let c = self.horizon;
-        if reference.len() != c * TWIST_DIM {
-            return Err(SlipMpcError::shape(
-                "reference",
-                format_shape(&[c, TWIST_DIM]),
-                format!("{} values", reference.len()),
-            ));
-        }
-        // Physical magnitudes before any trigonometry: a finite 2e38 passes a finiteness check
-        // but overflows the spherical radius, and the plan came back NaN.
-        ensure_twists("reference", reference)?;
-        let observed: [f32; 6] = observed.try_into().map_err(|_| {
-            SlipMpcError::shape(
-                "observed",
-                format_shape(&[TWIST_DIM]),
-                format!("{} values", observed.len()),
-            )
-        })?;
-        ensure_twists("observed", &observed)?;
-        let inference = Instant::now();
-        self.model.set_context(tactile_context, robot_context)?;
-        let plan = self.optimiser.projected_reference(reference, &observed)?;
-        self.model.evaluate_one(&plan, &mut self.slip)?;
-        crate::optimiser::ensure_probabilities(&self.slip)?;
-        let fast_inference = inference.elapsed();
+        let (plan, observed, fast_inference) =
+            self.evaluate_reference(tactile_context, robot_context, reference, observed)?;
         let threshold = self.optimiser.config().threshold;
         if self.slip.iter().all(|&p| f64::from(p) < threshold) {
-            // The next optimisation, if any, starts from the reference again.
-            self.optimiser.clear_warm_start();
-            return checked(StepResult {
-                command: first_twist(&plan),
-                slip_prob: self.slip.clone(),
-                plan,
-                rov: 0.0,
-                iterations: 0,
-                evaluations: 1,
-                feasible: true,
-                optimised: false,
-                accepted: false,
-                elapsed_ms: elapsed_ms(start),
-                inference_ms: fast_inference.as_secs_f64() * 1e3,
-            });
+            return self.reference_result(plan, start, fast_inference);
         }
         let mut timed = Timed {
             inner: &mut self.model,
@@ -212,6 +177,84 @@ impl<M: ContextualSlipModel> TrajectoryController<M> {
             accepted: true,
             elapsed_ms: elapsed_ms(start),
             inference_ms,
+        })
+    }
+    /// One control step that executes the reference, projected onto the acceleration bounds,
+    /// whatever slip is predicted for it: for when there is no planned motion left to bend
+    /// (the plan has come to rest and the reference only holds the hand at the goal). The
+    /// inputs are those of [`Self::step`] and checked alike; the result reports the
+    /// reference's predicted slip (`feasible` says whether it is predicted slip-free).
+    pub fn follow(
+        &mut self,
+        tactile_context: &[f32],
+        robot_context: &[f32],
+        reference: &[f32],
+        observed: &[f32],
+    ) -> Result<StepResult> {
+        let start = Instant::now();
+        let (plan, _, fast_inference) =
+            self.evaluate_reference(tactile_context, robot_context, reference, observed)?;
+        self.reference_result(plan, start, fast_inference)
+    }
+
+    /// Checks the inputs, sets the context and predicts slip for the projected reference
+    /// (into `self.slip`): the plan, the observed twist and the time spent in inference.
+    fn evaluate_reference(
+        &mut self,
+        tactile_context: &[f32],
+        robot_context: &[f32],
+        reference: &[f32],
+        observed: &[f32],
+    ) -> Result<(Vec<f32>, [f32; 6], Duration)> {
+        let c = self.horizon;
+        if reference.len() != c * TWIST_DIM {
+            return Err(SlipMpcError::shape(
+                "reference",
+                format_shape(&[c, TWIST_DIM]),
+                format!("{} values", reference.len()),
+            ));
+        }
+        // Physical magnitudes before any trigonometry: a finite 2e38 passes a finiteness check
+        // but overflows the spherical radius, and the plan came back NaN.
+        ensure_twists("reference", reference)?;
+        let observed: [f32; 6] = observed.try_into().map_err(|_| {
+            SlipMpcError::shape(
+                "observed",
+                format_shape(&[TWIST_DIM]),
+                format!("{} values", observed.len()),
+            )
+        })?;
+        ensure_twists("observed", &observed)?;
+        let inference = Instant::now();
+        self.model.set_context(tactile_context, robot_context)?;
+        let plan = self.optimiser.projected_reference(reference, &observed)?;
+        self.model.evaluate_one(&plan, &mut self.slip)?;
+        crate::optimiser::ensure_probabilities(&self.slip)?;
+        Ok((plan, observed, inference.elapsed()))
+    }
+
+    /// The step that executes the projected reference `plan` (no optimisation).
+    fn reference_result(
+        &mut self,
+        plan: Vec<f32>,
+        start: Instant,
+        inference: Duration,
+    ) -> Result<StepResult> {
+        // The next optimisation, if any, starts from the reference again.
+        self.optimiser.clear_warm_start();
+        let threshold = self.optimiser.config().threshold;
+        checked(StepResult {
+            command: first_twist(&plan),
+            slip_prob: self.slip.clone(),
+            plan,
+            rov: 0.0,
+            iterations: 0,
+            evaluations: 1,
+            feasible: self.slip.iter().all(|&p| f64::from(p) < threshold),
+            optimised: false,
+            accepted: false,
+            elapsed_ms: elapsed_ms(start),
+            inference_ms: inference.as_secs_f64() * 1e3,
         })
     }
 }
@@ -277,6 +320,39 @@ mod tests {
         (0..10)
             .flat_map(|_| [speed, 0.0, 0.0, 0.0, 0.0, 0.0])
             .collect()
+    }
+
+    #[test]
+    fn follow_executes_the_projected_reference_where_step_would_bend() -> Result<()> {
+        let basis = GaussianBasis::default();
+        let config = OptimiserConfig {
+            gentle_bends: false,
+            ..OptimiserConfig::default()
+        };
+        let mut ctl = TrajectoryController::new(ContextSpeedLimit { limit: 0.0 }, &basis, config)?;
+        let mut tactile = vec![0.27_f32; 480]; // the 0.3 m/s cruise is predicted to slip
+        let robot = vec![0.0_f32; 60];
+        let observed = [0.2, 0.0, 0.0, 0.0, 0.0, 0.0];
+        let bent = ctl.step(&tactile, &robot, &reference(0.3), &observed)?;
+        assert!(bent.optimised && bent.accepted);
+        let held = ctl.follow(&tactile, &robot, &reference(0.3), &observed)?;
+        assert!(!held.optimised && !held.accepted && !held.feasible);
+        assert_eq!((held.iterations, held.evaluations, held.rov), (0, 1, 0.0));
+        // projected onto the bounds: 0.05 m/s per step from the observed 0.2 m/s
+        assert!((held.command[0] - 0.25).abs() < 1e-6, "{:?}", held.command);
+        assert!((held.plan[6] - 0.3).abs() < 1e-6);
+        assert!(held.slip_prob.iter().skip(1).all(|&p| p > 0.5));
+        // its inputs are checked as step's
+        tactile[0] = f32::NAN;
+        assert!(
+            ctl.follow(&tactile, &robot, &reference(0.3), &observed)
+                .is_err()
+        );
+        assert!(
+            ctl.follow(&tactile[..470], &robot, &reference(0.3), &observed)
+                .is_err()
+        );
+        Ok(())
     }
 
     #[test]

@@ -913,6 +913,39 @@ impl PyControllerCore {
             }),
         }
     }
+
+    /// `step` (`what == "step"`) or `follow` on the inputs, the GIL released while it runs.
+    fn run(
+        &self,
+        py: Python<'_>,
+        what: &'static str,
+        [tactile_context, robot_context, reference, observed]: [&Bound<'_, PyAny>; 4],
+    ) -> PyResult<PyStepResult> {
+        let tactile = f32_input("tactile_context", tactile_context, &[CONTEXT, TACTILE_DIM])?;
+        let robot = f32_input("robot_context", robot_context, &[CONTEXT, TWIST_DIM])?;
+        let reference = f32_input("reference", reference, &[self.horizon, TWIST_DIM])?;
+        let observed = f32_input("observed", observed, &[TWIST_DIM])?;
+        // Taken with the GIL held, released inside: the other thread sees it busy and fails
+        // at once (no waiting on a lock while holding the GIL, so no deadlock).
+        let mut guard = self.enter(what)?;
+        let controller: &mut AnyController = &mut guard; // the guard itself is not Send
+        let follow = what == "follow";
+        let result = py.detach(move || {
+            let (t, r, x, o) = (&tactile, &robot, &reference, &observed);
+            match controller {
+                AnyController::Split(c) if follow => c.follow(t, r, x, o),
+                AnyController::Split(c) => c.step(t, r, x, o),
+                AnyController::Contract(c) if follow => c.follow(t, r, x, o),
+                AnyController::Contract(c) => c.step(t, r, x, o),
+                AnyController::Reactive(c) if follow => c.follow(t, r, x, o),
+                AnyController::Reactive(c) => c.step(t, r, x, o),
+            }
+        })?;
+        Ok(PyStepResult {
+            inner: result,
+            horizon: self.horizon,
+        })
+    }
 }
 
 fn precision(value: &str) -> Result<Precision, SlipMpcError> {
@@ -1024,23 +1057,28 @@ impl PyControllerCore {
         reference: &Bound<'_, PyAny>,
         observed: &Bound<'_, PyAny>,
     ) -> PyResult<PyStepResult> {
-        let tactile = f32_input("tactile_context", tactile_context, &[CONTEXT, TACTILE_DIM])?;
-        let robot = f32_input("robot_context", robot_context, &[CONTEXT, TWIST_DIM])?;
-        let reference = f32_input("reference", reference, &[self.horizon, TWIST_DIM])?;
-        let observed = f32_input("observed", observed, &[TWIST_DIM])?;
-        // Taken with the GIL held, released inside: the other thread sees it busy and fails
-        // at once (no waiting on a lock while holding the GIL, so no deadlock).
-        let mut guard = self.enter("step")?;
-        let controller: &mut AnyController = &mut guard; // the guard itself is not Send
-        let result = py.detach(move || match controller {
-            AnyController::Split(c) => c.step(&tactile, &robot, &reference, &observed),
-            AnyController::Contract(c) => c.step(&tactile, &robot, &reference, &observed),
-            AnyController::Reactive(c) => c.step(&tactile, &robot, &reference, &observed),
-        })?;
-        Ok(PyStepResult {
-            inner: result,
-            horizon: self.horizon,
-        })
+        self.run(
+            py,
+            "step",
+            [tactile_context, robot_context, reference, observed],
+        )
+    }
+
+    /// One control step that executes the projected reference; see
+    /// `slipmpc.ProactiveController.follow`.
+    fn follow(
+        &self,
+        py: Python<'_>,
+        tactile_context: &Bound<'_, PyAny>,
+        robot_context: &Bound<'_, PyAny>,
+        reference: &Bound<'_, PyAny>,
+        observed: &Bound<'_, PyAny>,
+    ) -> PyResult<PyStepResult> {
+        self.run(
+            py,
+            "follow",
+            [tactile_context, robot_context, reference, observed],
+        )
     }
 
     /// Clears the warm start and re-seeds the sampler.

@@ -128,6 +128,30 @@ def test_full_optimisation_is_consistent_and_bounded(models: Path):
     assert np.all(steps <= np.array(ctl.config.upper) + 1e-6)
 
 
+def test_follow_executes_the_projected_reference(models: Path):
+    """Where ``step`` bends, ``follow`` executes the reference projected onto the bounds and
+    reports the slip predicted for it."""
+    tactile, robot, reference, observed = inputs(1)
+    ctl = ProactiveController.from_pretrained(models, threshold=0.05, min_risk_reduction=0)
+    assert ctl.step(tactile, robot, reference, observed).optimised
+    r = ctl.follow(tactile, robot, reference, observed)
+    assert (r.optimised, r.accepted, r.iterations, r.evaluations) == (False, False, 0, 1)
+    lb, ub = ctl.config.lower, ctl.config.upper
+    projected = slipmpc.project_acceleration(reference[None], observed, lb=lb, ub=ub)[0]
+    np.testing.assert_allclose(r.plan, projected, atol=1e-6)
+    np.testing.assert_allclose(r.command, projected[0], atol=1e-6)
+    np.testing.assert_allclose(
+        r.slip_prob, python_slip(models, tactile, robot, projected[None])[0], atol=1e-5
+    )
+    assert r.feasible == bool(np.all(r.slip_prob < 0.05))
+    with pytest.raises(ShapeError, match="reference"):
+        ctl.follow(tactile, robot, reference[:5], observed)
+    bad = tactile.copy()
+    bad[0, 0] = np.nan
+    with pytest.raises(NonFiniteError):
+        ctl.follow(bad, robot, reference, observed)
+
+
 def _peak_change(plan: np.ndarray, observed: np.ndarray) -> np.ndarray:
     """[linear m/s, angular rad/s]: the largest norm of a step's twist change."""
     d = np.diff(np.vstack([observed, plan]).astype(np.float64), axis=0)

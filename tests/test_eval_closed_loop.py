@@ -11,6 +11,7 @@ from slipmpc.contract import HORIZON, MHZ2_MIN_FORCE
 from slipmpc.control.baselines import GripForceController, SlipDetector
 from slipmpc.control.factory import CONTROLLERS, ControllerSettings, make_controller
 from slipmpc.control.interface import Controller
+from slipmpc.control.reference import motion_steps
 from slipmpc.eval.parallel import Job, run_jobs
 from slipmpc.eval.runner import TrialSpec, run_trial
 from slipmpc.sim.env import SlipEnv
@@ -127,6 +128,23 @@ def test_proactive_optimises_when_the_threshold_is_low(models: Path, env: SlipEn
     assert log.optimised.any()
     assert log.evaluations[log.optimised].min() > 1
     assert log.metrics.drt > 0.0
+
+
+@pytest.mark.parametrize("name", ["proactive", "reactive-traj"])
+def test_trajectory_controllers_bend_only_while_the_plan_moves(
+    name: str, models: Path, env: SlipEnv
+) -> None:
+    """With slip predicted at every step, the controller optimises while the plan moves and
+    follows the reference (the pull to the goal) once it has come to rest."""
+    settings = ControllerSettings(models_dir=str(models), trajectory={"threshold": 0.001})
+    log = run_trial(env, make_controller(name, settings), _spec())
+    moving = motion_steps(env.reference)
+    assert 0 < moving < len(log.time)
+    assert log.optimised[:moving].any()
+    assert not log.optimised[moving:].any()
+    assert not log.accepted[moving:].any()
+    assert not log.feasible[moving:].all()  # slip predicted there, and the reference followed
+    assert log.metrics.goal_error_mm < 10.0
 
 
 def test_run_jobs_in_two_processes_keeps_job_order(models: Path) -> None:

@@ -332,6 +332,15 @@ class ControllerCore:
         values beyond ±MAX_TACTILE are a ParameterError; the result is finite or an error. Not
         shared between threads: a second thread entering while one is in ``step`` or
         ``reset`` gets a :class:`ConcurrentUseError` (each thread needs its own controller)."""
+    def follow(
+        self,
+        tactile_context: _ArrayLike,
+        robot_context: _ArrayLike,
+        reference: _ArrayLike,
+        observed: _ArrayLike,
+    ) -> StepResult:
+        """One control step that executes the reference projected onto the acceleration
+        bounds, whatever slip is predicted for it; inputs and errors as for ``step``."""
     def reset(self) -> None:
         """Clears the warm start and re-seeds the sampler (ConcurrentUseError while another
         thread is in ``step``)."""

@@ -119,6 +119,20 @@ class _TrajectoryController:
         """
         return self._core.step(tactile_context, robot_context, reference, observed)
 
+    def follow(
+        self,
+        tactile_context: npt.ArrayLike,
+        robot_context: npt.ArrayLike,
+        reference: npt.ArrayLike,
+        observed: npt.ArrayLike,
+    ) -> StepResult:
+        """One control step that executes ``reference`` projected onto the acceleration bounds
+        (its first twist), whatever slip is predicted for it: for when there is no planned
+        motion left to bend, e.g. once the plan has come to rest and the reference only holds
+        the hand at the goal. Inputs, errors and the result as for :meth:`step` (``optimised``
+        and ``accepted`` are False; ``slip_prob`` and ``feasible`` are the reference's)."""
+        return self._core.follow(tactile_context, robot_context, reference, observed)
+
     def reset(self) -> None:
         """Forget the warm start and re-seed the sampler (between trials; ConcurrentUseError
         while another thread is in :meth:`step`)."""

@@ -7,7 +7,11 @@
 * ``reactive-traj``: :class:`slipmpc.ReactiveTrajectoryController` — slip from the current
   frames only (classifier), the same optimiser bends the reference after onset.
 
-Both hold the object with the Franka-like gripper at the trial's constant force.
+Both hold the object with the Franka-like gripper at the trial's constant force, and both
+bend only while the plan moves: once it has come to rest, the reference is the pull that
+brings the hand to the goal pose and holds it there (a few mm/s), there is no planned motion
+left whose accelerations a bend could soften, and a bend would only move the object away
+from the goal, so the reference is followed (projected onto the acceleration bounds).
 """
 
 from __future__ import annotations
@@ -47,8 +51,11 @@ class TrajectoryModulationController:
         self.core.reset()
 
     def act(self, history: History) -> Action:
-        """One receding-horizon step: the first twist of the optimised plan."""
-        res = self.core.step(
+        """One receding-horizon step: the first twist of the optimised plan, or of the
+        projected reference once the plan has come to rest."""
+        settling = history.step >= history.path.motion_steps
+        step = self.core.follow if settling else self.core.step
+        res = step(
             history.tactile_context(),
             history.robot_context(),
             history.reference_window(),
