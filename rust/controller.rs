@@ -134,7 +134,7 @@ impl<M: ContextualSlipModel> TrajectoryController<M> {
     ) -> Result<StepResult> {
         let start = Instant::now();
         let (plan, observed, fast_inference) =
-            self.evaluate_reference(tactile_context, robot_context, reference, observed)?;
+            self.evaluate_reference(tactile_context, robot_context, reference, observed, true)?;
         let threshold = self.optimiser.config().threshold;
         if self.slip.iter().all(|&p| f64::from(p) < threshold) {
             return self.reference_result(plan, start, fast_inference);
@@ -179,9 +179,10 @@ impl<M: ContextualSlipModel> TrajectoryController<M> {
             inference_ms,
         })
     }
-    /// One control step that executes the reference, projected onto the acceleration bounds,
-    /// whatever slip is predicted for it: for when there is no planned motion left to bend
-    /// (the plan has come to rest and the reference only holds the hand at the goal). The
+    /// One control step that executes the reference, projected onto the acceleration bounds
+    /// (not onto the gentle caps: there is no bend to be gentle about), whatever slip is
+    /// predicted for it: for when there is no planned motion left to bend (the plan has come
+    /// to rest and the reference only brings the hand to the goal and holds it there). The
     /// inputs are those of [`Self::step`] and checked alike; the result reports the
     /// reference's predicted slip (`feasible` says whether it is predicted slip-free).
     pub fn follow(
@@ -193,18 +194,20 @@ impl<M: ContextualSlipModel> TrajectoryController<M> {
     ) -> Result<StepResult> {
         let start = Instant::now();
         let (plan, _, fast_inference) =
-            self.evaluate_reference(tactile_context, robot_context, reference, observed)?;
+            self.evaluate_reference(tactile_context, robot_context, reference, observed, false)?;
         self.reference_result(plan, start, fast_inference)
     }
 
     /// Checks the inputs, sets the context and predicts slip for the projected reference
-    /// (into `self.slip`): the plan, the observed twist and the time spent in inference.
+    /// (into `self.slip`; with `gentle`, projected onto the gentle caps too where they are on):
+    /// the plan, the observed twist and the time spent in inference.
     fn evaluate_reference(
         &mut self,
         tactile_context: &[f32],
         robot_context: &[f32],
         reference: &[f32],
         observed: &[f32],
+        gentle: bool,
     ) -> Result<(Vec<f32>, [f32; 6], Duration)> {
         let c = self.horizon;
         if reference.len() != c * TWIST_DIM {
@@ -227,7 +230,11 @@ impl<M: ContextualSlipModel> TrajectoryController<M> {
         ensure_twists("observed", &observed)?;
         let inference = Instant::now();
         self.model.set_context(tactile_context, robot_context)?;
-        let plan = self.optimiser.projected_reference(reference, &observed)?;
+        let plan = if gentle {
+            self.optimiser.projected_reference(reference, &observed)?
+        } else {
+            self.optimiser.bounded_reference(reference, &observed)?
+        };
         self.model.evaluate_one(&plan, &mut self.slip)?;
         crate::optimiser::ensure_probabilities(&self.slip)?;
         Ok((plan, observed, inference.elapsed()))
@@ -342,6 +349,21 @@ mod tests {
         assert!((held.command[0] - 0.25).abs() < 1e-6, "{:?}", held.command);
         assert!((held.plan[6] - 0.3).abs() < 1e-6);
         assert!(held.slip_prob.iter().skip(1).all(|&p| p > 0.5));
+        // with gentle bends on, follow still reaches the reference as the bounds allow
+        let gentle = OptimiserConfig {
+            gentle_bends: true,
+            ..OptimiserConfig::default()
+        };
+        let mut gentle =
+            TrajectoryController::new(ContextSpeedLimit { limit: 0.0 }, &basis, gentle)?;
+        let capped = gentle.step(&[1.0; 480], &robot, &reference(0.3), &observed)?;
+        assert!(
+            !capped.optimised && capped.command[0] < 0.25 - 1e-3,
+            "{:?}",
+            capped.command
+        );
+        let held = gentle.follow(&[1.0; 480], &robot, &reference(0.3), &observed)?;
+        assert!((held.command[0] - 0.25).abs() < 1e-6, "{:?}", held.command);
         // its inputs are checked as step's
         tactile[0] = f32::NAN;
         assert!(

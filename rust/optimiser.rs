@@ -464,10 +464,7 @@ impl Optimiser {
         reference: &[f32],
         observed: &[f32; 6],
     ) -> Result<Vec<f32>> {
-        self.modulator.set_reference(reference)?;
-        self.last_reference = self.this_reference.take();
-        self.this_reference = reference[..TWIST_DIM].try_into().ok();
-        self.change_caps = self.gentle_caps(reference);
+        self.record_reference(reference)?;
         let mut plan = reference.to_vec();
         match self.change_caps {
             Some(caps) => self
@@ -476,6 +473,30 @@ impl Optimiser {
             None => self.bounds.project_in_place(&mut plan, observed),
         }
         Ok(plan)
+    }
+
+    /// The reference projected onto the bounds only, never onto the gentle caps, `[c][6]`:
+    /// what the controller's `follow` executes (with no bend to be gentle about, the hand
+    /// reaches the reference as fast as the bounds allow; capped, a hand still turning when
+    /// the plan has ended overshot the goal). Records the reference as
+    /// [`Self::projected_reference`] does.
+    pub fn bounded_reference(
+        &mut self,
+        reference: &[f32],
+        observed: &[f32; 6],
+    ) -> Result<Vec<f32>> {
+        self.record_reference(reference)?;
+        let mut plan = reference.to_vec();
+        self.bounds.project_in_place(&mut plan, observed);
+        Ok(plan)
+    }
+
+    fn record_reference(&mut self, reference: &[f32]) -> Result<()> {
+        self.modulator.set_reference(reference)?;
+        self.last_reference = self.this_reference.take();
+        self.this_reference = reference[..TWIST_DIM].try_into().ok();
+        self.change_caps = self.gentle_caps(reference);
+        Ok(())
     }
 
     /// Searches weights for `reference` (`[c][6]`) from the `observed` twist.

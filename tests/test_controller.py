@@ -128,11 +128,15 @@ def test_full_optimisation_is_consistent_and_bounded(models: Path):
     assert np.all(steps <= np.array(ctl.config.upper) + 1e-6)
 
 
-def test_follow_executes_the_projected_reference(models: Path):
-    """Where ``step`` bends, ``follow`` executes the reference projected onto the bounds and
-    reports the slip predicted for it."""
+@pytest.mark.parametrize("gentle", [False, True])
+def test_follow_executes_the_projected_reference(models: Path, gentle: bool):
+    """Where ``step`` bends, ``follow`` executes the reference projected onto the bounds (never
+    onto the gentle caps, which would slow the first steps here) and reports the slip
+    predicted for it."""
     tactile, robot, reference, observed = inputs(1)
-    ctl = ProactiveController.from_pretrained(models, threshold=0.05, min_risk_reduction=0)
+    ctl = ProactiveController.from_pretrained(
+        models, threshold=0.05, min_risk_reduction=0, gentle_bends=gentle
+    )
     assert ctl.step(tactile, robot, reference, observed).optimised
     r = ctl.follow(tactile, robot, reference, observed)
     assert (r.optimised, r.accepted, r.iterations, r.evaluations) == (False, False, 0, 1)
@@ -140,6 +144,9 @@ def test_follow_executes_the_projected_reference(models: Path):
     projected = slipmpc.project_acceleration(reference[None], observed, lb=lb, ub=ub)[0]
     np.testing.assert_allclose(r.plan, projected, atol=1e-6)
     np.testing.assert_allclose(r.command, projected[0], atol=1e-6)
+    if gentle:  # the caps would bind here: the gap to the reference is 0.3 m/s
+        caps = _gentle_caps(reference, ctl.config)
+        assert np.any(_peak_change(r.plan, observed) > caps * 1.01)
     np.testing.assert_allclose(
         r.slip_prob, python_slip(models, tactile, robot, projected[None])[0], atol=1e-5
     )
