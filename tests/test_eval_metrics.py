@@ -174,3 +174,20 @@ def test_condition_means_pair_the_repeats_of_a_condition() -> None:
     trials = [result("Grissini", 100, 2), result("Grissini", 101, 1), result("Rice", 100, 0)]
     means = _condition_means(trials)
     assert {k[0]: v for k, v in means.items()} == {"Grissini": 1.5, "Rice": 0.0}
+
+
+def test_condition_difference_pairs_conditions_and_brackets_the_mean() -> None:
+    """Tuning's 'RTS − open loop': per-condition differences, their mean and a bootstrap
+    interval over conditions that holds the mean (and is a point when they all agree)."""
+    from slipmpc.eval.experiments import condition_difference
+
+    base = {("a",): 1.0, ("b",): 2.0, ("c",): 0.0, ("d",): 4.0}
+    same = condition_difference({("a",): 0.0, ("b",): 1.0, ("c",): -1.0}, base)
+    assert same["conditions"] == 3  # ("d",) is not in both
+    assert same["mean_difference"] == pytest.approx(-1.0)
+    assert same["ci95_conditions"] == pytest.approx([-1.0, -1.0])
+    mixed = condition_difference({("a",): 3.0, ("b",): 2.0, ("c",): 0.0, ("d",): 0.0}, base)
+    lo, hi = mixed["ci95_conditions"]
+    assert mixed["mean_difference"] == pytest.approx(-0.5)
+    assert -4.0 <= lo < -0.5 < hi <= 2.0  # within the smallest and largest difference
+    assert condition_difference({("x",): 1.0}, base) == {"conditions": 0}

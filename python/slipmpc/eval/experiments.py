@@ -651,7 +651,7 @@ GRIP_GRID: dict[str, tuple[Any, ...]] = {
 """Force step (N) × detection threshold (None: the classifier's calibrated threshold) × steps
 without slip before the force is lowered again (0: never)."""
 TRAJ_GRID: dict[str, tuple[Any, ...]] = {
-    "min_risk_reduction": (0.05, 0.15, 0.3),
+    "min_risk_reduction": (0.05, 0.15, 0.3, 0.45),
     "uncertainty": (None, 1.0),
     "gentle_bends": (True, False),
 }
@@ -728,6 +728,27 @@ def _condition_means(results: Sequence[TrialResult]) -> dict[tuple[str, ...], fl
     return {k: float(np.mean(v)) for k, v in by.items()}
 
 
+def condition_difference(
+    means: dict[tuple[str, ...], float],
+    baseline: dict[tuple[str, ...], float],
+    resamples: int = 4000,
+    seed: int = 0,
+) -> dict[str, Any]:
+    """Mean of ``means − baseline`` over the conditions both have (per-condition means, e.g.
+    RTS over repeats) and its 95 % bootstrap interval resampling conditions."""
+    diffs = np.array([means[k] - baseline[k] for k in means if k in baseline])
+    if not diffs.size:
+        return {"conditions": 0}
+    rng = np.random.default_rng(seed)
+    boot = diffs[rng.integers(0, diffs.size, (resamples, diffs.size))].mean(axis=1)
+    lo, hi = np.percentile(boot, [2.5, 97.5])
+    return {
+        "conditions": int(diffs.size),
+        "mean_difference": float(diffs.mean()),
+        "ci95_conditions": [float(lo), float(hi)],
+    }
+
+
 def tune(cfg: ExperimentConfig) -> dict[str, Any]:
     """Grids on *training* objects: grip force (force step × threshold × release), reactive
     trajectory modulation (bound × threshold × gentle bends) and the proactive controller
@@ -796,6 +817,7 @@ def tune(cfg: ExperimentConfig) -> dict[str, Any]:
                 "conditions": len(means),
                 "worse_than_open_loop": sum(means[k] > open_loop[k] for k in means),
                 "better_than_open_loop": sum(means[k] < open_loop[k] for k in means),
+                "rts_minus_open_loop": condition_difference(means, open_loop),
             }
         )
     best: dict[str, Any] = {}
@@ -805,8 +827,10 @@ def tune(cfg: ExperimentConfig) -> dict[str, Any]:
         f"{list(profiles)}, {repeats} repeat(s), seeds from 100; {len(jobs)} trials, "
         f"{wall / 60:.1f} min. Ranked by mean RTS, then MOR, then DRT. 'Worse / better': "
         "the conditions (object × motion × profile) in which a setting's mean RTS over the "
-        "repeats is above / below open loop's. 'Projection only' rows are the ablation (the "
-        "bounds without any prediction), never chosen.\n",
+        "repeats is above / below open loop's; 'RTS − open loop': the mean of the per-condition "
+        "differences with its 95 % bootstrap interval over the conditions (an interval that "
+        "holds 0 is a setting not told apart from open loop on these trials). 'Projection "
+        "only' rows are the ablation (the bounds without any prediction), never chosen.\n",
     ]
     ablations = [json.dumps(ov, sort_keys=True) for _, ov in ablation]
     for c, entries in table.items():
@@ -818,14 +842,18 @@ def tune(cfg: ExperimentConfig) -> dict[str, Any]:
         )
         md.append(f"\n## {LABELS[c]}\n")
         md.append(
-            "| settings | worse / better | RTS | MOR (°) | DRT | ET (ms) | overrun |\n"
-            "|---|---|---|---|---|---|---|"
+            "| settings | worse / better | RTS | RTS − open loop [95 %] | MOR (°) | DRT | ET (ms) "
+            "| overrun |\n"
+            "|---|---|---|---|---|---|---|---|"
         )
         for e in entries:
+            d = e["rts_minus_open_loop"]
+            lo, hi = d.get("ci95_conditions", (float("nan"), float("nan")))
+            delta = f"{d.get('mean_difference', float('nan')):+.2f} [{lo:+.2f}, {hi:+.2f}]"
             md.append(
                 f"| {_label(e['overrides'])} | {e['worse_than_open_loop']} / "
-                f"{e['better_than_open_loop']} | {e['rts']:.2f} | {e['mor_deg']:.2f} | "
-                f"{e['drt']:.2f} | {e['et_ms']:.2f} | {e['overrun']:.2f} |"
+                f"{e['better_than_open_loop']} | {e['rts']:.2f} | {delta} | "
+                f"{e['mor_deg']:.2f} | {e['drt']:.2f} | {e['et_ms']:.2f} | {e['overrun']:.2f} |"
             )
     payload = {
         **_header(cfg, "tune", wall, repeats),
