@@ -914,11 +914,11 @@ impl PyControllerCore {
         }
     }
 
-    /// `step` (`what == "step"`) or `follow` on the inputs, the GIL released while it runs.
+    /// `step`, or `follow` when `follow`, on the inputs, the GIL released while it runs.
     fn run(
         &self,
         py: Python<'_>,
-        what: &'static str,
+        follow: bool,
         [tactile_context, robot_context, reference, observed]: [&Bound<'_, PyAny>; 4],
     ) -> PyResult<PyStepResult> {
         let tactile = f32_input("tactile_context", tactile_context, &[CONTEXT, TACTILE_DIM])?;
@@ -927,9 +927,8 @@ impl PyControllerCore {
         let observed = f32_input("observed", observed, &[TWIST_DIM])?;
         // Taken with the GIL held, released inside: the other thread sees it busy and fails
         // at once (no waiting on a lock while holding the GIL, so no deadlock).
-        let mut guard = self.enter(what)?;
+        let mut guard = self.enter(if follow { "follow" } else { "step" })?;
         let controller: &mut AnyController = &mut guard; // the guard itself is not Send
-        let follow = what == "follow";
         let result = py.detach(move || {
             let (t, r, x, o) = (&tactile, &robot, &reference, &observed);
             match controller {
@@ -1059,7 +1058,7 @@ impl PyControllerCore {
     ) -> PyResult<PyStepResult> {
         self.run(
             py,
-            "step",
+            false,
             [tactile_context, robot_context, reference, observed],
         )
     }
@@ -1076,7 +1075,7 @@ impl PyControllerCore {
     ) -> PyResult<PyStepResult> {
         self.run(
             py,
-            "follow",
+            true,
             [tactile_context, robot_context, reference, observed],
         )
     }
