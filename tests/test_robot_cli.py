@@ -39,6 +39,16 @@ def test_a_mujoco_run_writes_its_result(tmp_path: Path, capsys: pytest.CaptureFi
         (["--backend", "franky", "--tactile-replay", "x.h5"], "needs --host"),
         (["--host", "127.0.0.1"], "--host is for --backend franky"),
         (["--extra-time", "-1"], "--extra-time must be 0..600 s"),
+        (["--tactile-trial", "3"], "--tactile-trial: for the franky backends"),
+        (
+            ["--dynamics-factor", "0.3", "--no-move-to-start"],
+            "--dynamics-factor, --no-move-to-start: for the franky backends",
+        ),
+        (["--require-realtime"], "--require-realtime: for the franky backends"),
+        (
+            ["--backend", "franky-sim", "--tactile-replay", "x.h5", "--paced"],
+            "--paced is for the mujoco backend",
+        ),
     ],
 )
 def test_bad_arguments_are_one_clear_line(

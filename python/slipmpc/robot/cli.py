@@ -70,12 +70,15 @@ def register(sub: Any) -> None:
         "--tactile-replay", type=Path, default=None, help="franky backends: a data set file"
     )
     p.add_argument(
-        "--tactile-trial", type=_trial, default=0, help="its trial: name or position (default 0)"
+        "--tactile-trial",
+        type=_trial,
+        default=None,
+        help="its trial: name or position (default 0)",
     )
     p.add_argument(
         "--dynamics-factor",
         type=_unit_interval,
-        default=0.5,
+        default=None,
         help="franky's relative dynamics factor (0, 1] (default 0.5)",
     )
     p.add_argument(
@@ -106,6 +109,26 @@ def register(sub: Any) -> None:
         help="rollout graph (default: int8 where the models ship it, else fp32, as `run`)",
     )
     p.set_defaults(handler=run_command)
+
+
+def _refuse_options_of_other_backends(args: argparse.Namespace) -> None:
+    """An option the chosen backend would ignore is an error, not a silent no-op."""
+    franky_only = {
+        "--tactile-trial": args.tactile_trial is not None,
+        "--dynamics-factor": args.dynamics_factor is not None,
+        "--require-realtime": args.require_realtime,
+        "--no-move-to-start": args.no_move_to_start,
+    }
+    if args.backend == "mujoco":
+        given = [name for name, set_ in franky_only.items() if set_]
+        if given:
+            raise ValueError(
+                f"{', '.join(given)}: for the franky backends (franky, franky-sim), not mujoco"
+            )
+    elif args.paced:
+        raise ValueError(
+            f"--paced is for the mujoco backend; {args.backend} runs on the wall clock anyway"
+        )
 
 
 def run_command(args: argparse.Namespace) -> int:
@@ -148,6 +171,7 @@ def run_command(args: argparse.Namespace) -> int:
         )
     if args.backend != "franky" and args.host:
         raise ValueError(f"--host is for --backend franky, not {args.backend}")
+    _refuse_options_of_other_backends(args)
     models = None if args.models_dir is None else str(args.models_dir)
     settings = ControllerSettings(
         models_dir=models, variant=args.variant, precision=args.precision, threads=1
@@ -169,9 +193,14 @@ def run_command(args: argparse.Namespace) -> int:
         from .franky_sim import FrankySimServer
         from .tactile import ReplayTactile
 
-        tactile = ReplayTactile(args.tactile_replay, args.tactile_trial)
+        trial = 0 if args.tactile_trial is None else args.tactile_trial
+        tactile = ReplayTactile(args.tactile_replay, trial)
         cfg = FrankyConfig(
-            dynamics_factor=args.dynamics_factor,
+            dynamics_factor=(
+                FrankyConfig.dynamics_factor
+                if args.dynamics_factor is None
+                else args.dynamics_factor
+            ),
             start_position=None if args.no_move_to_start else spec.start,
             ignore_realtime=not args.require_realtime,
         )
