@@ -179,6 +179,7 @@ impl<M: ContextualSlipModel> TrajectoryController<M> {
             inference_ms,
         })
     }
+
     /// One control step that executes the reference, projected onto the acceleration bounds
     /// (not onto the gentle caps: there is no bend to be gentle about), whatever slip is
     /// predicted for it: for when there is no planned motion left to bend (the plan has come
@@ -199,7 +200,7 @@ impl<M: ContextualSlipModel> TrajectoryController<M> {
     }
 
     /// Checks the inputs, sets the context and predicts slip for the projected reference
-    /// (into `self.slip`; with `gentle`, projected onto the gentle caps too where they are on):
+    /// (into `self.slip`; with `capped`, onto the gentle caps too where they are on):
     /// the plan, the observed twist and the time spent in inference.
     fn evaluate_reference(
         &mut self,
@@ -207,7 +208,7 @@ impl<M: ContextualSlipModel> TrajectoryController<M> {
         robot_context: &[f32],
         reference: &[f32],
         observed: &[f32],
-        gentle: bool,
+        capped: bool,
     ) -> Result<(Vec<f32>, [f32; 6], Duration)> {
         let c = self.horizon;
         if reference.len() != c * TWIST_DIM {
@@ -230,7 +231,7 @@ impl<M: ContextualSlipModel> TrajectoryController<M> {
         ensure_twists("observed", &observed)?;
         let inference = Instant::now();
         self.model.set_context(tactile_context, robot_context)?;
-        let plan = if gentle {
+        let plan = if capped {
             self.optimiser.projected_reference(reference, &observed)?
         } else {
             self.optimiser.bounded_reference(reference, &observed)?

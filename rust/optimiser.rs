@@ -491,6 +491,8 @@ impl Optimiser {
         Ok(plan)
     }
 
+    /// Sets `reference` as the one to modulate and keeps its first row for the next step's
+    /// gentle caps, which it computes.
     fn record_reference(&mut self, reference: &[f32]) -> Result<()> {
         self.modulator.set_reference(reference)?;
         self.last_reference = self.this_reference.take();

@@ -9,7 +9,7 @@
 
 Both hold the object with the Franka-like gripper at the trial's constant force, and both
 bend only while the plan moves: once it has come to rest, the reference is the pull that
-brings the hand to the goal pose and holds it there (a few mm/s), there is no planned motion
+brings the hand to the goal pose and holds it there (at most 0.1 m/s), there is no planned motion
 left whose accelerations a bend could soften, and a bend would only move the object away
 from the goal, so the reference is followed (projected onto the acceleration bounds).
 """
