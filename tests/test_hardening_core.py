@@ -431,6 +431,31 @@ def test_fuzzed_model_files_are_refused_never_accepted_or_crashing(tmp_path: Pat
             mf.read_model(path, "slip_classifier")
 
 
+def test_follow_while_another_thread_steps_says_so() -> None:
+    ctl = ProactiveController.from_pretrained(threshold=1e-6, samples=4000, elites=8)
+    reference = np.full((10, 6), 0.1)
+    busy = threading.Event()
+
+    def run() -> None:
+        busy.set()
+        for _ in range(3):
+            ctl.step(*ZEROS, reference, np.zeros(6))
+
+    worker = threading.Thread(target=run)
+    worker.start()
+    busy.wait()
+    errors: list[ConcurrentUseError] = []
+    while worker.is_alive() and not errors:
+        try:
+            ctl.follow(*ZEROS, reference, np.zeros(6))
+        except ConcurrentUseError as e:
+            errors.append(e)
+    worker.join()
+    assert errors, "expected follow to find the controller busy"
+    assert "follow: this controller is in use by another thread" in str(errors[0])
+    assert np.all(np.isfinite(ctl.follow(*ZEROS, reference, np.zeros(6)).command))
+
+
 def test_a_controller_shared_between_threads_says_so() -> None:
     # Many samples: a step long enough for the second thread to arrive while it runs.
     ctl = ProactiveController.from_pretrained(threshold=1e-6, samples=4000, elites=8)
