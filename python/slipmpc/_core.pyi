@@ -343,7 +343,7 @@ class ControllerCore:
         bounds, whatever slip is predicted for it; inputs and errors as for ``step``."""
     def reset(self) -> None:
         """Clears the warm start and re-seeds the sampler (ConcurrentUseError while another
-        thread is in ``step``)."""
+        thread is in ``step`` or ``follow``)."""
     @property
     def mode(self) -> str: ...
     @property

@@ -135,7 +135,7 @@ class _TrajectoryController:
 
     def reset(self) -> None:
         """Forget the warm start and re-seed the sampler (between trials; ConcurrentUseError
-        while another thread is in :meth:`step`)."""
+        while another thread is in :meth:`step` or :meth:`follow`)."""
         self._core.reset()
 
     def __repr__(self) -> str:
