@@ -137,32 +137,25 @@ impl<M: ContextualSlipModel> TrajectoryController<M> {
             self.evaluate_reference(tactile_context, robot_context, reference, observed, true)?;
         let threshold = self.optimiser.config().threshold;
         if self.slip.iter().all(|&p| f64::from(p) < threshold) {
-            return self.reference_result(plan, start, fast_inference);
+            return checked(self.reference_result(plan, start, fast_inference));
         }
         let mut timed = Timed {
             inner: &mut self.model,
             spent: fast_inference,
         };
         let solution = self.optimiser.optimise(&mut timed, reference, &observed)?;
-        let inference_ms = timed.spent.as_secs_f64() * 1e3;
+        let spent = timed.spent;
         let margin = self.optimiser.config().min_risk_reduction;
         let accepted = risk(&solution.slip_prob) + margin <= risk(&self.slip);
         if !accepted {
-            // Do no harm: keep the (projected) reference, reported as it was predicted; the
-            // next search does not start from a bend that was not executed.
-            self.optimiser.clear_warm_start();
+            // Do no harm: keep the (projected) reference, reported as it was predicted (to
+            // slip: it did not take the fast path); the next search does not start from a bend
+            // that was not executed.
             return checked(StepResult {
-                command: first_twist(&plan),
-                slip_prob: self.slip.clone(),
-                plan,
-                rov: 0.0,
                 iterations: solution.iterations,
                 evaluations: solution.evaluations + 1,
-                feasible: false,
                 optimised: true,
-                accepted: false,
-                elapsed_ms: elapsed_ms(start),
-                inference_ms,
+                ..self.reference_result(plan, start, spent)
             });
         }
         checked(StepResult {
@@ -176,7 +169,7 @@ impl<M: ContextualSlipModel> TrajectoryController<M> {
             optimised: true,
             accepted: true,
             elapsed_ms: elapsed_ms(start),
-            inference_ms,
+            inference_ms: spent.as_secs_f64() * 1e3,
         })
     }
 
@@ -196,7 +189,7 @@ impl<M: ContextualSlipModel> TrajectoryController<M> {
         let start = Instant::now();
         let (plan, _, fast_inference) =
             self.evaluate_reference(tactile_context, robot_context, reference, observed, false)?;
-        self.reference_result(plan, start, fast_inference)
+        checked(self.reference_result(plan, start, fast_inference))
     }
 
     /// Checks the inputs, sets the context and predicts slip for the projected reference
@@ -241,17 +234,17 @@ impl<M: ContextualSlipModel> TrajectoryController<M> {
         Ok((plan, observed, inference.elapsed()))
     }
 
-    /// The step that executes the projected reference `plan` (no optimisation).
+    /// The step that executes the projected reference `plan` (no optimisation; unchecked).
     fn reference_result(
         &mut self,
         plan: Vec<f32>,
         start: Instant,
         inference: Duration,
-    ) -> Result<StepResult> {
+    ) -> StepResult {
         // The next optimisation, if any, starts from the reference again.
         self.optimiser.clear_warm_start();
         let threshold = self.optimiser.config().threshold;
-        checked(StepResult {
+        StepResult {
             command: first_twist(&plan),
             slip_prob: self.slip.clone(),
             plan,
@@ -263,7 +256,7 @@ impl<M: ContextualSlipModel> TrajectoryController<M> {
             accepted: false,
             elapsed_ms: elapsed_ms(start),
             inference_ms: inference.as_secs_f64() * 1e3,
-        })
+        }
     }
 }
 

@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from slipmpc import model_files as mf
 from slipmpc._core import OptimiserConfig
@@ -203,10 +204,7 @@ def paired_difference(
         conds.setdefault(k[:-1], []).append(d)
     per_cond = np.array([np.mean(v) for v in conds.values()])
     weights = np.array([len(v) for v in conds.values()], dtype=np.float64)
-    rng = np.random.default_rng(seed)
-    idx = rng.integers(0, len(per_cond), (resamples, len(per_cond)))
-    boot = (per_cond[idx] * weights[idx]).sum(1) / weights[idx].sum(1)
-    lo, hi = np.percentile(boot, [2.5, 97.5])
+    lo, hi = _bootstrap_interval(per_cond, weights, resamples, seed)
     return {
         "a": a,
         "b": b,
@@ -218,6 +216,24 @@ def paired_difference(
         "conditions_b_above_a": int(np.sum(per_cond > 1e-12)),
         "conditions_b_below_a": int(np.sum(per_cond < -1e-12)),
     }
+
+
+def _bootstrap_interval(
+    per_condition: NDArray[np.float64],
+    weights: NDArray[np.float64] | None,
+    resamples: int,
+    seed: int,
+) -> tuple[float, float]:
+    """95 % bootstrap interval of the (``weights``-weighted) mean of ``per_condition``,
+    resampling conditions."""
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, len(per_condition), (resamples, len(per_condition)))
+    if weights is None:
+        boot = per_condition[idx].mean(axis=1)
+    else:
+        boot = (per_condition[idx] * weights[idx]).sum(1) / weights[idx].sum(1)
+    lo, hi = np.percentile(boot, [2.5, 97.5])
+    return float(lo), float(hi)
 
 
 def _paired_md(diffs: Sequence[dict[str, Any]]) -> str:
@@ -739,9 +755,7 @@ def condition_difference(
     diffs = np.array([means[k] - baseline[k] for k in means if k in baseline])
     if not diffs.size:
         return {"conditions": 0}
-    rng = np.random.default_rng(seed)
-    boot = diffs[rng.integers(0, diffs.size, (resamples, diffs.size))].mean(axis=1)
-    lo, hi = np.percentile(boot, [2.5, 97.5])
+    lo, hi = _bootstrap_interval(diffs, None, resamples, seed)
     return {
         "conditions": int(diffs.size),
         "mean_difference": float(diffs.mean()),
