@@ -10,8 +10,9 @@ import pytest
 from slipmpc.contract import HORIZON, MHZ2_MIN_FORCE
 from slipmpc.control.baselines import GripForceController, SlipDetector
 from slipmpc.control.factory import CONTROLLERS, ControllerSettings, make_controller
-from slipmpc.control.interface import Controller
-from slipmpc.control.reference import motion_steps
+from slipmpc.control.interface import Controller, History, TrialInfo
+from slipmpc.control.reference import motion_steps, plan_progress
+from slipmpc.control.trajectory import TrajectoryModulationController
 from slipmpc.eval.parallel import Job, run_jobs
 from slipmpc.eval.runner import TrialSpec, run_trial
 from slipmpc.sim.env import SlipEnv
@@ -134,17 +135,63 @@ def test_proactive_optimises_when_the_threshold_is_low(models: Path, env: SlipEn
 def test_trajectory_controllers_bend_only_while_the_plan_moves(
     name: str, models: Path, env: SlipEnv
 ) -> None:
-    """With slip predicted at every step, the controller optimises while the plan moves and
-    follows the reference (the pull to the goal) once it has come to rest."""
+    """With slip predicted at every step, the controller optimises while the plan moves (by
+    its own clock, which its slowing bends hold back) and follows the reference (the pull to
+    the goal) once the plan has come to rest."""
     settings = ControllerSettings(models_dir=str(models), trajectory={"threshold": 0.001})
-    log = run_trial(env, make_controller(name, settings), _spec())
+    ctl = make_controller(name, settings)
+    assert isinstance(ctl, TrajectoryModulationController)
+    phases = [0.0]  # the clock's phase before each step
+
+    def record(_env: object, _obs: object, info: object) -> None:
+        if info is not None:
+            phases.append(ctl.clock.phase)
+
+    log = run_trial(env, ctl, _spec(), on_step=record)
     moving = motion_steps(env.reference)
+    phase = np.asarray(phases[: len(log.time)])
     assert 0 < moving < len(log.time)
-    assert log.optimised[:moving].any()
-    assert not log.optimised[moving:].any()
-    assert not log.accepted[moving:].any()
-    assert not log.feasible[moving:].all()  # slip predicted there, and the reference followed
+    steps = np.diff(phase)
+    assert np.all(steps >= 0.5 - 1e-12)
+    assert np.all(steps <= 1.0 + 1e-12)
+    assert phase[-1] > moving
+    assert log.optimised[phase < moving].any()
+    assert not log.optimised[phase >= moving].any()
+    assert not log.accepted[phase >= moving].any()
+    if name == "proactive":  # the models predict slip there, and the reference is followed
+        assert not log.feasible[phase >= moving].all()
     assert log.metrics.goal_error_mm < 10.0
+
+
+def test_trajectory_controller_replays_the_plan_by_its_clock(models: Path, env: SlipEnv) -> None:
+    """A clock held back by slowing bends gives the core the plan from its own phase, at its
+    schedule of rates, plus the pull to the path's pose at that phase, not the plan at the
+    time step; the clock then moves on by the share of the planned twist the command ran."""
+    spec = _spec()
+    ctl = make_controller("reactive-traj", ControllerSettings(models_dir=str(models)))
+    assert isinstance(ctl, TrajectoryModulationController)
+    obs = env.reset("Domino", "tm1", "trapezoid", spec.start, spec.goal, seed=1)
+    ctl.reset(TrialInfo("Domino", "tm1", "trapezoid", env.reference))
+    hist = History(env.reference, [obs] * 7)  # step 6, the hand still at the start
+    ctl.clock.phase, ctl.clock.rate = 4.25, 0.5
+    phases, rates = ctl.clock.schedule(HORIZON)
+    np.testing.assert_allclose(rates[:6], [0.55, 0.6, 0.65, 0.7, 0.75, 0.8])  # ramp 0.05
+    np.testing.assert_allclose(phases[:3], [4.25, 4.8, 5.4])
+    planned = hist.path.planned_twists(phases)
+    pull = hist.path.correction(4.25, obs.hand_pos, obs.hand_quat)
+    expected = (rates[:, None] * planned + pull).astype(np.float32)
+    assert not np.allclose(expected, hist.reference_window(), atol=1e-4)  # not the time-indexed one
+    core = ctl.core
+    core.reset()
+    want = core.step(
+        hist.tactile_context(), hist.robot_context(), expected, obs.twist.astype(np.float32)
+    )
+    core.reset()
+    action = ctl.act(hist)
+    np.testing.assert_allclose(action.twist, np.asarray(want.command), rtol=0, atol=0)
+    rate = min(max(plan_progress(action.twist, pull, planned[0]), 0.5), 1.0)
+    assert ctl.clock.rate == pytest.approx(rate)
+    assert ctl.clock.phase == pytest.approx(4.25 + rate)
 
 
 def test_run_jobs_in_two_processes_keeps_job_order(models: Path) -> None:

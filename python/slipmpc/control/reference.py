@@ -10,6 +10,16 @@ that returns the hand to it: at control step ``t`` the reference is the planned 
 which brings the hand to the goal pose and holds it there. The bends a controller makes
 are thus temporary: the path, and the goal, stay the plan's.
 
+Where along the plan the hand should be is the plan's *phase*, in control steps. For open loop
+and grip force it is the time, ``t``. A trajectory controller keeps its own :class:`PlanClock`:
+the phase advances by the share of the planned twist each command executes
+(:func:`plan_progress`), and the reference ahead is the plan replayed at a rate that returns
+from the executed one to the plan's own pace gradually (:meth:`PlanClock.schedule`). A bend
+that slows the hand along its path thus delays the rest of the plan, instead of being caught
+up afterwards at the acceleration bounds, whose extra load on the grasp made objects slip that
+open loop held. Phases may be fractional; the plan and its poses are interpolated linearly
+between control steps.
+
 Twists are ``[v_x, v_y, v_z, ω_x, ω_y, ω_z]`` (m/s, rad/s, base frame); row ``k`` of a plan is
 the twist reached at the end of control period ``k``, ramped linearly from row ``k − 1``.
 """
@@ -133,23 +143,45 @@ class PathReference:
         end: NDArray[np.float64] = self.pos[-1]
         return end
 
-    def _index(self, t: int) -> int:
-        return min(max(t, 0), len(self.plan))
+    def planned_pose(self, t: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The planned pose at phase ``t`` (control steps, clipped to the plan): position [3]
+        (m) and rotation matrix [3, 3]; between steps the position is interpolated linearly and
+        the rotation at a constant rate about the step's axis (exact at whole steps)."""
+        t = min(max(float(t), 0.0), float(len(self.plan)))
+        k = math.floor(t)
+        f = t - k
+        if f == 0.0:
+            return self.pos[k], self.rot[k]
+        pos = (1.0 - f) * self.pos[k] + f * self.pos[k + 1]
+        turn = matrix_to_rotvec(self.rot[k + 1] @ self.rot[k].T)
+        return pos, rotvec_to_matrix(f * turn) @ self.rot[k]
+
+    def planned_twists(self, phases: NDArray[np.float64]) -> NDArray[np.float64]:
+        """[h, 6] the planned twists at ``phases`` [h] (control steps, ≥ 0; zeros past the
+        plan's end), interpolated linearly between rows (exactly the rows at whole steps)."""
+        phases = np.asarray(phases, dtype=np.float64)
+        if phases.size and float(phases.min()) < 0.0:
+            raise ValueError(f"phases must be >= 0, got {float(phases.min())}")
+        padded = np.vstack((self.plan, np.zeros((2, 6))))
+        k = np.minimum(np.floor(phases).astype(np.int64), len(self.plan))
+        f = np.where(k < len(self.plan), phases - k, 0.0)[:, None]
+        out: NDArray[np.float64] = (1.0 - f) * padded[k] + f * padded[k + 1]
+        return out
 
     def pose_error(
-        self, t: int, pos: NDArray[np.float64], quat: NDArray[np.float64]
+        self, t: float, pos: NDArray[np.float64], quat: NDArray[np.float64]
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """The planned pose at step ``t`` minus the measured one: position [3] (m) and the
+        """The planned pose at phase ``t`` minus the measured one: position [3] (m) and the
         rotation vector [3] (rad, base frame) that turns the measured orientation into it."""
-        k = self._index(t)
-        e_pos = self.pos[k] - np.asarray(pos, dtype=np.float64)
-        e_rot = matrix_to_rotvec(self.rot[k] @ quat_to_matrix(quat).T)
+        p, r = self.planned_pose(t)
+        e_pos = p - np.asarray(pos, dtype=np.float64)
+        e_rot = matrix_to_rotvec(r @ quat_to_matrix(quat).T)
         return e_pos, e_rot
 
     def correction(
-        self, t: int, pos: NDArray[np.float64], quat: NDArray[np.float64]
+        self, t: float, pos: NDArray[np.float64], quat: NDArray[np.float64]
     ) -> NDArray[np.float64]:
-        """[6] the twist that pulls the hand back to the planned pose of step ``t``."""
+        """[6] the twist that pulls the hand back to the planned pose of phase ``t``."""
         e_pos, e_rot = self.pose_error(t, pos, quat)
         g = self.tracking
         out = np.concatenate((g.gain * e_pos, g.gain * e_rot))
@@ -160,13 +192,11 @@ class PathReference:
         return out
 
     def window(
-        self, t: int, pos: NDArray[np.float64], quat: NDArray[np.float64], h: int
+        self, t: float, pos: NDArray[np.float64], quat: NDArray[np.float64], h: int
     ) -> NDArray[np.float64]:
-        """[h, 6] the reference from step ``t``: planned twists ``t..t+h−1`` (zeros past the
-        plan's end) plus the pull back to the path."""
-        out = np.zeros((h, 6))
-        rows = self.plan[t : t + h] if t >= 0 else self.plan[:0]
-        out[: len(rows)] = rows
+        """[h, 6] the reference from phase ``t`` (≥ 0): planned twists ``t..t+h−1`` (zeros
+        past the plan's end) plus the pull back to the path."""
+        out = self.planned_twists(t + np.arange(h, dtype=np.float64))
         out += self.correction(t, pos, quat)[None, :]
         return out
 
@@ -186,11 +216,88 @@ class PathReference:
         )
 
 
+ANGULAR_LENGTH = 0.1
+"""m per rad: how a rotation is weighed against a translation in :func:`plan_progress`
+(a turn of 0.1 rad counts as much as 1 cm, about the distance the grasped objects' edges move)."""
+
+
+REST_SPEED = 1e-3
+"""m/s (rotations weighed as in :func:`plan_progress`): a planned twist slower than this is the
+plan at rest, which a command cannot fall behind."""
+
+
+def plan_progress(
+    command: NDArray[np.float64], pull: NDArray[np.float64], planned: NDArray[np.float64]
+) -> float:
+    """The fraction of the planned twist ``planned`` [6] that the twist ``command`` [6]
+    executes once the pull back to the path ``pull`` [6] is taken out: the projection of
+    ``command − pull`` on ``planned``, with rotations weighed by :data:`ANGULAR_LENGTH`, clipped
+    to [0, 1]; 1 where the plan is (all but) at rest, slower than :data:`REST_SPEED`."""
+    w = np.array([1.0, 1.0, 1.0, ANGULAR_LENGTH, ANGULAR_LENGTH, ANGULAR_LENGTH]) ** 2
+    v = np.asarray(planned, dtype=np.float64)
+    norm = float(np.sum(w * v * v))
+    if norm < REST_SPEED**2:
+        return 1.0
+    along = float(np.sum(w * (np.asarray(command) - np.asarray(pull)) * v)) / norm
+    return min(max(along, 0.0), 1.0)
+
+
+class PlanClock:
+    """A trajectory controller's phase along its plan, in control steps, and its rate.
+
+    Starts at phase 0, rate 1. After every command it advances by the share of the planned
+    twist the command executed (:func:`plan_progress`, the new rate), never by less than
+    ``min_rate``; ahead, the plan is replayed at a rate that climbs back to 1 by at most
+    ``ramp`` per step (:meth:`schedule`). A hand slowed along its path finds the rest of the
+    plan waiting for it, and resumes the plan's pace at about the plan's own accelerations.
+
+    Args:
+        min_rate: slowest rate, plan steps per control step: 0.5 lets a plan take at most twice
+            its own time, which the runner's time limit leaves room for.
+        ramp: largest rise of the rate per control step (0.05: from half pace back to full
+            in 10 steps, 0.5 s at 20 Hz; chosen on the training objects, docs/results.md).
+    """
+
+    def __init__(self, min_rate: float = 0.5, ramp: float = 0.05) -> None:
+        if not 0.0 < min_rate <= 1.0:
+            raise ValueError(f"min_rate must be in (0, 1], got {min_rate}")
+        if not ramp > 0.0:
+            raise ValueError(f"ramp must be > 0, got {ramp}")
+        self.min_rate = float(min_rate)
+        self.ramp = float(ramp)
+        self.phase = 0.0
+        """Plan steps executed so far (fractional)."""
+        self.rate = 1.0
+        """Plan steps executed by the last command."""
+
+    def reset(self) -> None:
+        """Back to the start of the plan, at its own pace."""
+        self.phase = 0.0
+        self.rate = 1.0
+
+    def schedule(self, h: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The next ``h`` steps: the phases [h] they start from and their rates [h]. Rate
+        ``j`` is ``min(1, rate + (j+1)·ramp)``, phase ``j`` the current phase plus the rates
+        before it; the reference twist of step ``j`` is rate ``j`` × the plan at phase ``j``."""
+        rates = np.minimum(1.0, self.rate + self.ramp * np.arange(1, h + 1, dtype=np.float64))
+        phases = self.phase + np.concatenate(([0.0], np.cumsum(rates[:-1])))
+        return phases, rates
+
+    def advance(self, rate: float) -> None:
+        """Move on by ``rate`` plan steps (clipped to [``min_rate``, 1]), the new rate."""
+        self.rate = min(max(float(rate), self.min_rate), 1.0)
+        self.phase += self.rate
+
+
 __all__ = [
+    "ANGULAR_LENGTH",
+    "REST_SPEED",
     "PathReference",
+    "PlanClock",
     "Tracking",
     "matrix_to_rotvec",
     "motion_steps",
+    "plan_progress",
     "quat_to_matrix",
     "rotvec_to_matrix",
 ]

@@ -1,0 +1,120 @@
+"""The plan's path at fractional phases, the progress a command makes along it, and the clock."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from slipmpc.control.reference import (
+    ANGULAR_LENGTH,
+    REST_SPEED,
+    PathReference,
+    PlanClock,
+    matrix_to_rotvec,
+    plan_progress,
+    quat_to_matrix,
+)
+
+START_POS = np.array([0.4, -0.2, 0.3])
+START_QUAT = np.array([1.0, 0.0, 0.0, 0.0])
+
+
+def _path() -> PathReference:
+    rng = np.random.default_rng(0)
+    plan = np.vstack((rng.normal(0.0, 0.2, (8, 6)), np.zeros((4, 6))))
+    return PathReference(plan, START_POS, START_QUAT, 0.05)
+
+
+def test_planned_twists_are_the_rows_at_whole_phases_and_interpolate_between() -> None:
+    path = _path()
+    np.testing.assert_array_equal(
+        path.planned_twists(np.arange(3.0, 13.0)), [*path.plan[3:12], np.zeros(6)]
+    )
+    half = path.planned_twists(np.array([2.5, 7.25, 11.5, 12.0, 30.0]))
+    np.testing.assert_allclose(half[0], 0.5 * (path.plan[2] + path.plan[3]))
+    np.testing.assert_allclose(half[1], 0.75 * path.plan[7] + 0.25 * path.plan[8])
+    assert np.all(half[2:] == 0.0)  # the last row ramps to the rest past the plan's end
+    with pytest.raises(ValueError, match=">= 0"):
+        path.planned_twists(np.array([-0.5]))
+
+
+def test_window_at_a_whole_step_is_the_rows_plus_the_pull() -> None:
+    path = _path()
+    pos, quat = START_POS + 0.01, START_QUAT
+    w = path.window(3, pos, quat, 10)  # rows 3..11 of the 12, then the plan's rest
+    rows = np.vstack((path.plan[3:], np.zeros((1, 6))))
+    np.testing.assert_array_equal(w, rows + path.correction(3, pos, quat)[None, :])
+
+
+def test_planned_pose_is_exact_at_whole_steps_and_turns_at_a_constant_rate_between() -> None:
+    path = _path()
+    for k in (0, 4, 12):
+        p, r = path.planned_pose(float(k))
+        np.testing.assert_array_equal(p, path.pos[k])
+        np.testing.assert_array_equal(r, path.rot[k])
+    p, r = path.planned_pose(4.5)
+    np.testing.assert_allclose(p, 0.5 * (path.pos[4] + path.pos[5]))
+    whole = matrix_to_rotvec(path.rot[5] @ path.rot[4].T)
+    np.testing.assert_allclose(matrix_to_rotvec(r @ path.rot[4].T), 0.5 * whole, atol=1e-12)
+    p, r = path.planned_pose(99.0)  # clipped to the goal
+    np.testing.assert_array_equal(p, path.goal_pos)
+    # the pull at a half step points at the half-step pose
+    pull = path.correction(4.5, path.pos[4], quat_rot(path.rot[4]))
+    assert np.dot(pull[:3], path.pos[5] - path.pos[4]) > 0.0
+
+
+def quat_rot(r: np.ndarray) -> np.ndarray:
+    """(w, x, y, z) of a rotation matrix (w > 0 branch, enough for these small turns)."""
+    w = math.sqrt(max(1.0 + float(np.trace(r)), 1e-12)) / 2.0
+    q = np.array(
+        [
+            w,
+            (r[2, 1] - r[1, 2]) / (4 * w),
+            (r[0, 2] - r[2, 0]) / (4 * w),
+            (r[1, 0] - r[0, 1]) / (4 * w),
+        ]
+    )
+    np.testing.assert_allclose(quat_to_matrix(q), r, atol=1e-9)
+    return q
+
+
+def test_plan_progress_is_the_share_of_the_planned_twist_executed() -> None:
+    planned = np.array([0.2, 0.0, 0.0, 0.0, 0.0, 1.0])
+    pull = np.array([0.0, 0.01, 0.0, 0.0, 0.0, 0.0])
+    assert plan_progress(planned + pull, pull, planned) == pytest.approx(1.0)
+    assert plan_progress(0.4 * planned + pull, pull, planned) == pytest.approx(0.4)
+    assert plan_progress(-planned, pull, planned) == 0.0
+    assert plan_progress(3.0 * planned, pull, planned) == 1.0
+    # a sideways bend (orthogonal to the plan in the weighted metric) makes no progress
+    w = np.array([1, 1, 1, ANGULAR_LENGTH, ANGULAR_LENGTH, ANGULAR_LENGTH]) ** 2
+    side = np.array([0.0, 0.3, 0.0, 0.0, 0.0, 0.0])
+    assert float(np.sum(w * side * planned)) == 0.0
+    assert plan_progress(side + pull, pull, planned) == 0.0
+    # rotations count by ANGULAR_LENGTH: a turn at the planned rate with no translation
+    turn = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
+    share = (ANGULAR_LENGTH**2) / (0.2**2 + ANGULAR_LENGTH**2)
+    assert plan_progress(turn, np.zeros(6), planned) == pytest.approx(share)
+    # a plan at rest cannot be fallen behind
+    rest = np.full(6, 0.1 * REST_SPEED)
+    assert plan_progress(np.zeros(6), np.zeros(6), rest) == 1.0
+
+
+def test_plan_clock_schedules_a_gradual_return_to_the_plans_pace() -> None:
+    clock = PlanClock(min_rate=0.5, ramp=0.1)
+    phases, rates = clock.schedule(4)
+    np.testing.assert_array_equal(rates, np.ones(4))
+    np.testing.assert_array_equal(phases, [0.0, 1.0, 2.0, 3.0])
+    clock.advance(0.2)  # below the slowest rate
+    assert (clock.phase, clock.rate) == (0.5, 0.5)
+    phases, rates = clock.schedule(7)
+    np.testing.assert_allclose(rates, [0.6, 0.7, 0.8, 0.9, 1.0, 1.0, 1.0])
+    np.testing.assert_allclose(phases, [0.5, 1.1, 1.8, 2.6, 3.5, 4.5, 5.5])
+    clock.advance(1.7)
+    assert (clock.phase, clock.rate) == (1.5, 1.0)
+    clock.reset()
+    assert (clock.phase, clock.rate) == (0.0, 1.0)
+    for bad in ({"min_rate": 0.0}, {"min_rate": 1.5}, {"ramp": 0.0}, {"ramp": -1.0}):
+        with pytest.raises(ValueError, match="must be"):
+            PlanClock(**bad)
