@@ -129,8 +129,9 @@ impl Default for OptimiserConfig {
             seed: 0,
             uncertainty: 1.0,
             // The best margin of the tuning grid on the training objects with the shipped defaults
-            // (int8, 40 samples; docs/results/tuning/tune.md).
-            min_risk_reduction: 0.3,
+            // (int8, 40 samples; docs/results/tuning/tune.md). Small, since a bend that slows the
+            // hand no longer has to be caught up (the closed loop's plan clock).
+            min_risk_reduction: 0.05,
             // Off for the proactive controller: on the training objects its bends avoid more
             // slip uncapped (docs/results/tuning/tune.md); the reactive controller turns it on.
             gentle_bends: false,

@@ -282,6 +282,19 @@ def test_config_round_trip_and_bad_config(models: Path):
     assert default.replace(gentle_bends=True).gentle_bends
     assert ReactiveTrajectoryController.from_pretrained(models).config.gentle_bends
     assert ProactiveController.from_pretrained(models).config.gentle_bends is False
+    # the reactive controller starts from its own tuned settings, each of which can be given
+    reactive = ReactiveTrajectoryController.from_pretrained(models).config
+    assert reactive.threshold == 0.5
+    assert reactive.min_risk_reduction == 0.0
+    np.testing.assert_allclose(reactive.upper, [0.1] * 3 + [0.1 * 8 / 3] * 3)
+    np.testing.assert_allclose(reactive.lower, [-0.1] * 3 + [-0.1 * 8 / 3] * 3)
+    # threshold=None: the classifier's calibrated one (the shipped models carry one, 0.25)
+    shipped = slipmpc.model_files.models_dir_or_default(None) / "slip_classifier.onnx"
+    meta = slipmpc.model_files.read_metadata(shipped, "slip_classifier")
+    calibrated = ReactiveTrajectoryController.from_pretrained(threshold=None).config.threshold
+    assert calibrated == slipmpc.model_files.threshold_or_default(meta, shipped)
+    assert calibrated != 0.5
+    assert default.min_risk_reduction == 0.05  # the proactive margin, tuned
     with pytest.raises(ParameterError, match="gentle_bends"):
         default.replace(gentle_bends="yes")  # type: ignore[arg-type]
 

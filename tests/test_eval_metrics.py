@@ -191,3 +191,17 @@ def test_condition_difference_pairs_conditions_and_brackets_the_mean() -> None:
     assert mixed["mean_difference"] == pytest.approx(-0.5)
     assert -4.0 <= lo < -0.5 < hi <= 2.0  # within the smallest and largest difference
     assert condition_difference({("x",): 1.0}, base) == {"conditions": 0}
+
+
+def test_tuning_chooses_the_best_setting_that_keeps_the_overrun_target() -> None:
+    from slipmpc.eval.experiments import MAX_TUNED_OVERRUN, choose_setting
+
+    slow = {"overrides": {"m": 0.05}, "overrun": MAX_TUNED_OVERRUN + 0.01}
+    ablation = {"overrides": {"t": 1.0}, "overrun": 0.0}
+    quick = {"overrides": {"m": 0.3}, "overrun": MAX_TUNED_OVERRUN}
+    ranked = [slow, ablation, quick]
+    assert choose_setting(ranked, ['{"t": 1.0}']) == {"m": 0.3}
+    assert choose_setting([slow], []) == {"m": 0.05}  # none is quick enough: the best
+    assert choose_setting([ablation, quick], []) == {"t": 1.0}
+    with pytest.raises(ValueError, match="every entry is an ablation"):
+        choose_setting([ablation], ['{"t": 1.0}'])

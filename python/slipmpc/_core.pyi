@@ -283,7 +283,7 @@ class OptimiserConfig:
     @property
     def min_risk_reduction(self) -> float:
         """How much lower a bent plan's largest predicted slip must be than the reference's for
-        it to be executed instead of the reference (default 0.3)."""
+        it to be executed instead of the reference (default 0.05)."""
     @property
     def gentle_bends(self) -> bool:
         """Cap every plan's twist change per step (its norm, linear and angular apart), the

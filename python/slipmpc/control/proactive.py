@@ -27,6 +27,19 @@ from slipmpc._core import (
 
 from .runtime_library import onnxruntime_library
 
+REACTIVE_LINEAR_BOUND = 0.1
+"""m/s per control step: the reactive trajectory controller's bound on each linear twist
+component's change (angular: 8/3 of it, rad/s), as tuned on the training objects."""
+REACTIVE_DEFAULTS: dict[str, Any] = {
+    "min_risk_reduction": 0.0,
+    "gentle_bends": True,
+    "threshold": 0.5,
+    "lower": [-REACTIVE_LINEAR_BOUND] * 3 + [-REACTIVE_LINEAR_BOUND * 8.0 / 3.0] * 3,
+    "upper": [REACTIVE_LINEAR_BOUND] * 3 + [REACTIVE_LINEAR_BOUND * 8.0 / 3.0] * 3,
+}
+"""Settings :meth:`ReactiveTrajectoryController.from_pretrained` starts from (instead of the
+optimiser's defaults, which are the proactive controller's) when it is given no ``config``."""
+
 
 def _settings(config: OptimiserConfig | None, overrides: dict[str, Any]) -> OptimiserConfig:
     """``config`` (default: the defaults) with ``overrides`` applied."""
@@ -274,16 +287,15 @@ class ReactiveTrajectoryController(_TrajectoryController):
         """Load ``slip_classifier{_variant}.onnx`` from ``models_dir`` (default: shipped).
 
         Takes the same ``config`` and settings as :meth:`ProactiveController.from_pretrained`,
-        except that ``min_risk_reduction`` defaults to 0: the acceleration rule has no model of
-        a bend's consequences to demand a margin of, so a bend that keeps the hand's
-        acceleration lower replaces the reference whenever it is no worse by the rule; and
-        ``gentle_bends`` defaults to True (tuned on the training objects: capped at the
-        reference's own acceleration, its bends and its returns to the reference after them
-        made the object slip more than open loop in fewer conditions, and less overall).
+        with :data:`REACTIVE_DEFAULTS` in place of the optimiser's defaults where ``config`` is
+        None: ``min_risk_reduction`` 0 (the acceleration rule has no model of a bend's
+        consequences to demand a margin of, so a bend that keeps the hand's acceleration lower
+        replaces the reference whenever it is no worse by the rule), and gentle bends, per-step
+        bounds ±0.1 m/s and ±0.27 rad/s and detection threshold 0.5, as tuned on the training
+        objects (docs/results.md). ``threshold=None`` gives the classifier's calibrated one.
         """
         if config is None:
-            defaults = {"min_risk_reduction": 0.0, "gentle_bends": True}
-            overrides = {**defaults, **overrides}
+            overrides = {**REACTIVE_DEFAULTS, **overrides}
         settings = _settings(config, overrides)
         root = mf.models_dir_or_default(models_dir)
         classifier = root / mf.file_name("slip_classifier", variant)

@@ -689,6 +689,9 @@ NARROW_SEARCH: dict[str, Any] = {
 """The optimiser's defaults: a narrow initial spread and no warm start, which keeps the search
 near the reference, where the learned models were trained (wide searches find plans the models
 wrongly call safe)."""
+MAX_TUNED_OVERRUN = 0.3
+"""Largest mean completion-time overrun of a setting the tuning may choose: the target
+(overrun ≤ 30 %) a user's cycle time sets, which slowing bends could otherwise trade away."""
 PROJECTION_ONLY = 1.0
 """Threshold of the ablation "reference projected onto the bounds, never optimised" (no step
 is ever predicted to slip at threshold 1): what the acceleration bounds do on their own."""
@@ -722,7 +725,7 @@ def _label(ov: dict[str, Any]) -> str:
             parts.append(f"bound ±{t['upper'][0]:g} m/s, ±{t['upper'][3]:.2f} rad/s per step")
         if t.get("threshold") == PROJECTION_ONLY:
             return ", ".join([*parts, "projection only (never optimised)"])
-        if "threshold" in t:
+        if t.get("threshold") is not None:
             parts.append(f"threshold {t['threshold']:g}")
         if "min_risk_reduction" in t:
             parts.append(f"margin {t['min_risk_reduction']:g}")
@@ -763,6 +766,17 @@ def condition_difference(
     }
 
 
+def choose_setting(entries: Sequence[dict[str, Any]], ablations: Sequence[str] = ()) -> Any:
+    """The overrides of the first of ``entries`` (ranked) that is not an ablation (its
+    overrides' sorted JSON in ``ablations``) and whose mean overrun is at most
+    :data:`MAX_TUNED_OVERRUN`; the first non-ablation if none is that quick."""
+    candidates = [e for e in entries if json.dumps(e["overrides"], sort_keys=True) not in ablations]
+    if not candidates:
+        raise ValueError("no setting to choose from: every entry is an ablation")
+    in_time = [e for e in candidates if not e["overrun"] > MAX_TUNED_OVERRUN]
+    return (in_time or candidates)[0]["overrides"]
+
+
 def tune(cfg: ExperimentConfig) -> dict[str, Any]:
     """Grids on *training* objects: grip force (force step × threshold × release), reactive
     trajectory modulation (bound × threshold × gentle bends) and the proactive controller
@@ -785,7 +799,7 @@ def tune(cfg: ExperimentConfig) -> dict[str, Any]:
     for gentle in REACTIVE_GRID["gentle_bends"]:
         for b in REACTIVE_GRID["bound"]:
             for th in REACTIVE_GRID["threshold"]:
-                traj = {**_bounds(b), **({} if th is None else {"threshold": th})}
+                traj = {**_bounds(b), "threshold": th}  # None: the calibrated one
                 grid.append(("reactive-traj", {"trajectory": {**traj, "gentle_bends": gentle}}))
     for gentle in TRAJ_GRID["gentle_bends"]:
         for margin in TRAJ_GRID["min_risk_reduction"]:
@@ -844,16 +858,14 @@ def tune(cfg: ExperimentConfig) -> dict[str, Any]:
         "repeats is above / below open loop's; 'RTS − open loop': the mean of the per-condition "
         "differences with its 95 % bootstrap interval over the conditions (an interval that "
         "holds 0 is a setting not told apart from open loop on these trials). 'Projection "
-        "only' rows are the ablation (the bounds without any prediction), never chosen.\n",
+        "only' rows are the ablation (the bounds without any prediction), never chosen; nor "
+        f"is a setting whose mean overrun exceeds {MAX_TUNED_OVERRUN:.0%} (the completion-time "
+        "target: it would buy its RTS with time).\n",
     ]
     ablations = [json.dumps(ov, sort_keys=True) for _, ov in ablation]
     for c, entries in table.items():
         entries.sort(key=lambda e: (e["rts"], e["mor_deg"], e["drt"]))
-        best[c] = next(
-            e["overrides"]
-            for e in entries
-            if json.dumps(e["overrides"], sort_keys=True) not in ablations
-        )
+        best[c] = choose_setting(entries, ablations)
         md.append(f"\n## {LABELS[c]}\n")
         md.append(
             "| settings | worse / better | RTS | RTS − open loop [95 %] | MOR (°) | DRT | ET (ms) "
