@@ -202,6 +202,8 @@ def test_tuning_chooses_the_best_setting_that_keeps_the_overrun_target() -> None
     ranked = [slow, ablation, quick]
     assert choose_setting(ranked, ['{"t": 1.0}']) == {"m": 0.3}
     assert choose_setting([slow], []) == {"m": 0.05}  # none is quick enough: the best
+    never = {"overrides": {"m": 0.01}, "overrun": float("nan")}  # its trials never arrived
+    assert choose_setting([never, quick], []) == {"m": 0.3}
     assert choose_setting([ablation, quick], []) == {"t": 1.0}
     with pytest.raises(ValueError, match="every entry is an ablation"):
         choose_setting([ablation], ['{"t": 1.0}'])

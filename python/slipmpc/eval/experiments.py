@@ -769,11 +769,11 @@ def condition_difference(
 def choose_setting(entries: Sequence[dict[str, Any]], ablations: Sequence[str] = ()) -> Any:
     """The overrides of the first of ``entries`` (ranked) that is not an ablation (its
     overrides' sorted JSON in ``ablations``) and whose mean overrun is at most
-    :data:`MAX_TUNED_OVERRUN`; the first non-ablation if none is that quick."""
+    :data:`MAX_TUNED_OVERRUN` (not NaN); the first non-ablation if none is that quick."""
     candidates = [e for e in entries if json.dumps(e["overrides"], sort_keys=True) not in ablations]
     if not candidates:
         raise ValueError("no setting to choose from: every entry is an ablation")
-    in_time = [e for e in candidates if not e["overrun"] > MAX_TUNED_OVERRUN]
+    in_time = [e for e in candidates if e["overrun"] <= MAX_TUNED_OVERRUN]  # NaN: never arrived
     return (in_time or candidates)[0]["overrides"]
 
 
