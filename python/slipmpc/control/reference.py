@@ -134,6 +134,7 @@ class PathReference:
             self.pos[k + 1] = self.pos[k] + mean[:3]
             self.rot[k + 1] = rotvec_to_matrix(mean[3:]) @ self.rot[k]
             prev = tw
+        self._padded_plan = np.vstack((self.plan, np.zeros((2, 6))))  # the rest after the end
         self.motion_steps = motion_steps(self.plan)
         """Control steps until the plan comes to rest (its hold of zero twists excluded)."""
 
@@ -162,10 +163,10 @@ class PathReference:
         phases = np.asarray(phases, dtype=np.float64)
         if phases.size and float(phases.min()) < 0.0:
             raise ValueError(f"phases must be >= 0, got {float(phases.min())}")
-        padded = np.vstack((self.plan, np.zeros((2, 6))))
         k = np.minimum(np.floor(phases).astype(np.int64), len(self.plan))
         f = np.where(k < len(self.plan), phases - k, 0.0)[:, None]
-        out: NDArray[np.float64] = (1.0 - f) * padded[k] + f * padded[k + 1]
+        rows = self._padded_plan
+        out: NDArray[np.float64] = (1.0 - f) * rows[k] + f * rows[k + 1]
         return out
 
     def pose_error(
