@@ -239,7 +239,11 @@ def test_reactive_controller_acts_only_on_detected_slip(models: Path):
     )
     r = alarmed.step(tactile, robot, reference, observed)
     assert r.optimised
-    gentle = ReactiveTrajectoryController.from_pretrained(models, threshold=prob_now / 2)
+    # at the optimiser's default bounds (±0.05 m/s per step: the caps' floor is a fifth of it)
+    default = slipmpc.OptimiserConfig()
+    gentle = ReactiveTrajectoryController.from_pretrained(
+        models, threshold=prob_now / 2, lower=default.lower, upper=default.upper
+    )
     r = gentle.step(tactile, robot, reference, observed)
     assert not r.optimised
     assert np.all(
