@@ -37,6 +37,10 @@ class TrajectoryModulationController:
     Args:
         core: a loaded :class:`ProactiveController` or :class:`ReactiveTrajectoryController`.
         name: registry name (``proactive`` or ``reactive-traj``).
+
+    Attributes:
+        clock: where along the plan the controller is (:class:`PlanClock`, restarted with
+            every trial).
     """
 
     gripper = "franka"
