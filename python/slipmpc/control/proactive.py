@@ -27,6 +27,14 @@ from slipmpc._core import (
 
 from .runtime_library import onnxruntime_library
 
+
+def per_step_bounds(linear: float) -> dict[str, list[float]]:
+    """``lower`` / ``upper`` settings bounding each linear twist component's change per control
+    step by ``linear`` (m/s) and each angular one by 8/3 of it (rad/s), the optimiser's ratio."""
+    angular = linear * 8.0 / 3.0
+    return {"lower": [-linear] * 3 + [-angular] * 3, "upper": [linear] * 3 + [angular] * 3}
+
+
 REACTIVE_LINEAR_BOUND = 0.1
 """m/s per control step: the reactive trajectory controller's bound on each linear twist
 component's change (angular: 8/3 of it, rad/s), as tuned on the training objects."""
@@ -34,8 +42,7 @@ REACTIVE_DEFAULTS: dict[str, Any] = {
     "min_risk_reduction": 0.0,
     "gentle_bends": True,
     "threshold": 0.5,
-    "lower": [-REACTIVE_LINEAR_BOUND] * 3 + [-REACTIVE_LINEAR_BOUND * 8.0 / 3.0] * 3,
-    "upper": [REACTIVE_LINEAR_BOUND] * 3 + [REACTIVE_LINEAR_BOUND * 8.0 / 3.0] * 3,
+    **per_step_bounds(REACTIVE_LINEAR_BOUND),
 }
 """Settings :meth:`ReactiveTrajectoryController.from_pretrained` starts from (instead of the
 optimiser's defaults, which are the proactive controller's) when it is given no ``config``."""
@@ -313,4 +320,10 @@ class ReactiveTrajectoryController(_TrajectoryController):
         return cls(core, (classifier,))
 
 
-__all__ = ["ProactiveController", "ReactiveTrajectoryController", "StepResult"]
+__all__ = [
+    "REACTIVE_DEFAULTS",
+    "ProactiveController",
+    "ReactiveTrajectoryController",
+    "StepResult",
+    "per_step_bounds",
+]

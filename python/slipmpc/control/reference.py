@@ -227,6 +227,9 @@ REST_SPEED = 1e-3
 plan at rest, which a command cannot fall behind."""
 
 
+_PROGRESS_WEIGHTS = np.array([1.0, 1.0, 1.0, ANGULAR_LENGTH, ANGULAR_LENGTH, ANGULAR_LENGTH]) ** 2
+
+
 def plan_progress(
     command: NDArray[np.float64], pull: NDArray[np.float64], planned: NDArray[np.float64]
 ) -> float:
@@ -234,7 +237,7 @@ def plan_progress(
     executes once the pull back to the path ``pull`` [6] is taken out: the projection of
     ``command − pull`` on ``planned``, with rotations weighed by :data:`ANGULAR_LENGTH`, clipped
     to [0, 1]; 1 where the plan is (all but) at rest, slower than :data:`REST_SPEED`."""
-    w = np.array([1.0, 1.0, 1.0, ANGULAR_LENGTH, ANGULAR_LENGTH, ANGULAR_LENGTH]) ** 2
+    w = _PROGRESS_WEIGHTS
     v = np.asarray(planned, dtype=np.float64)
     norm = float(np.sum(w * v * v))
     if norm < REST_SPEED**2:

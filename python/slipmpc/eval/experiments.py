@@ -35,6 +35,7 @@ from slipmpc import model_files as mf
 from slipmpc._core import OptimiserConfig
 from slipmpc.control.baselines import GripForceConfig
 from slipmpc.control.factory import CONTROLLERS, EXTRA_CONTROLLERS, LABELS, ControllerSettings
+from slipmpc.control.proactive import per_step_bounds
 from slipmpc.result_files import check_output_dir, write_json, write_text
 from slipmpc.sim.objects import TEST_OBJECTS, TRAIN_OBJECTS
 from slipmpc.sim.randomise import ObjectRanges, Randomisation, random_pose_pair
@@ -702,11 +703,6 @@ TUNE_OBJECTS: tuple[str, ...] = ("Grissini", "RavitaThins", "BreadSticks", "Rice
 and 1 of their 18 conditions; Cheez-It of the four with one, by the largest rotation)."""
 
 
-def _bounds(bound: float) -> dict[str, Any]:
-    lin, ang = bound, bound * 8.0 / 3.0
-    return {"lower": [-lin] * 3 + [-ang] * 3, "upper": [lin] * 3 + [ang] * 3}
-
-
 def _label(ov: dict[str, Any]) -> str:
     """Short text of a grid point."""
     if "grip" in ov:
@@ -799,7 +795,7 @@ def tune(cfg: ExperimentConfig) -> dict[str, Any]:
     for gentle in REACTIVE_GRID["gentle_bends"]:
         for b in REACTIVE_GRID["bound"]:
             for th in REACTIVE_GRID["threshold"]:
-                traj = {**_bounds(b), "threshold": th}  # None: the calibrated one
+                traj = {**per_step_bounds(b), "threshold": th}  # None: the calibrated one
                 grid.append(("reactive-traj", {"trajectory": {**traj, "gentle_bends": gentle}}))
     for gentle in TRAJ_GRID["gentle_bends"]:
         for margin in TRAJ_GRID["min_risk_reduction"]:
