@@ -12,6 +12,7 @@ from slipmpc.control.reference import (
     REST_SPEED,
     PathReference,
     PlanClock,
+    feasible_pace,
     matrix_to_rotvec,
     plan_progress,
     quat_to_matrix,
@@ -118,3 +119,78 @@ def test_plan_clock_schedules_a_gradual_return_to_the_plans_pace() -> None:
     for bad in ({"min_rate": 0.0}, {"min_rate": 1.5}, {"ramp": 0.0}, {"ramp": -1.0}):
         with pytest.raises(ValueError, match="must be"):
             PlanClock(**bad)
+
+
+def test_plan_clock_at_a_slower_pace_never_runs_faster_than_it() -> None:
+    clock = PlanClock(min_rate=0.5, ramp=0.1)
+    clock.reset(0.7)
+    assert (clock.phase, clock.pace, clock.rate) == (0.0, 0.7, 0.7)
+    phases, rates = clock.schedule(3)
+    np.testing.assert_allclose(rates, [0.7, 0.7, 0.7])
+    np.testing.assert_allclose(phases, [0.0, 0.7, 1.4])
+    clock.advance(1.0)  # a command ahead of the pace moves the clock by the pace only
+    assert clock.rate == pytest.approx(0.7)
+    clock.advance(0.1)
+    assert clock.rate == 0.5
+    clock.reset(0.3)  # slower than the slowest rate: the pace is the floor too
+    clock.advance(0.1)
+    assert (clock.phase, clock.rate) == (0.3, 0.3)
+    for bad in (0.0, -0.5, 1.2, math.nan):
+        with pytest.raises(ValueError, match="pace must be in"):
+            clock.reset(bad)
+
+
+BOUND = np.array([0.05, 0.05, 0.05, 0.4 / 3, 0.4 / 3, 0.4 / 3])
+
+
+def _ramp_plan(linear: float, angular: float, steps: int = 10) -> np.ndarray:
+    """A plan that ramps v_x by ``linear`` and ω_z by ``angular`` per step, then back down."""
+    k = np.concatenate((np.arange(1, steps + 1), np.arange(steps - 1, -1, -1)))
+    plan = np.zeros((len(k) + 3, 6))
+    plan[: len(k), 0] = linear * k
+    plan[: len(k), 5] = -angular * k
+    return plan
+
+
+def test_feasible_pace_is_one_for_a_plan_within_the_bounds() -> None:
+    assert feasible_pace(_ramp_plan(0.05, 0.1), -BOUND, BOUND) == 1.0
+    assert feasible_pace(np.zeros((5, 6)), -BOUND, BOUND) == 1.0
+    assert feasible_pace(np.zeros((0, 6)), -BOUND, BOUND) == 1.0
+
+
+def test_feasible_pace_slows_a_plan_by_the_root_of_its_excess() -> None:
+    """ω_z ramps at 4× its bound: at pace 1/2 the changes shrink by 1/4."""
+    plan = _ramp_plan(0.02, 4 * BOUND[5])
+    assert feasible_pace(plan, -BOUND, BOUND) == pytest.approx(0.5)
+    lower = -BOUND.copy()
+    lower[5] = -4 * BOUND[5]  # the decreasing ω_z has room; its rise back to 0 does not
+    assert feasible_pace(plan, lower, BOUND) == pytest.approx(0.5)
+    upper = BOUND.copy()
+    upper[5] = 4 * BOUND[5]
+    assert feasible_pace(plan, -4 * BOUND, upper) == 1.0
+
+
+def test_a_plan_replayed_at_its_feasible_pace_changes_within_the_bounds() -> None:
+    """The clock's schedule at the feasible pace: every change between consecutive reference
+    rows is within the bounds (the first, from rest, is ``pace × row 0``)."""
+    plan = _ramp_plan(0.09, 0.3, steps=6)
+    pace = feasible_pace(plan, -BOUND, BOUND)
+    assert 0.5 < pace < 0.8
+    path = PathReference(plan, START_POS, START_QUAT, 0.05)
+    clock = PlanClock()
+    clock.reset(pace)
+    phases, rates = clock.schedule(40)
+    reference = rates[:, None] * path.planned_twists(phases)
+    change = np.abs(np.diff(reference, axis=0))
+    assert np.all(change <= BOUND + 1e-12)
+    assert np.max(change[:, 5] / BOUND[5]) == pytest.approx(1.0)  # no slower than it must be
+    np.testing.assert_allclose(reference[-1], 0.0)  # the plan ends, at rest
+
+
+def test_feasible_pace_refuses_bad_shapes_and_bounds() -> None:
+    with pytest.raises(ValueError, match=r"plan must be \[T, 6\]"):
+        feasible_pace(np.zeros((4, 3)), -BOUND, BOUND)
+    with pytest.raises(ValueError, match=r"bounds \[6\]"):
+        feasible_pace(np.zeros((4, 6)), -BOUND[:3], BOUND)
+    with pytest.raises(ValueError, match="lower < 0 < upper"):
+        feasible_pace(np.zeros((4, 6)), BOUND, BOUND)

@@ -11,7 +11,8 @@ from slipmpc.contract import HORIZON, MHZ2_MIN_FORCE
 from slipmpc.control.baselines import GripForceController, SlipDetector
 from slipmpc.control.factory import CONTROLLERS, ControllerSettings, make_controller
 from slipmpc.control.interface import Controller, History, TrialInfo
-from slipmpc.control.reference import motion_steps, plan_progress
+from slipmpc.control.proactive import per_step_bounds
+from slipmpc.control.reference import feasible_pace, motion_steps, plan_progress
 from slipmpc.control.trajectory import TrajectoryModulationController
 from slipmpc.eval.parallel import Job, run_jobs
 from slipmpc.eval.runner import TrialSpec, run_trial
@@ -161,6 +162,33 @@ def test_trajectory_controllers_bend_only_while_the_plan_moves(
     if name == "proactive":  # the models predict slip there, and the reference is followed
         assert not log.feasible[phase >= moving].all()
     assert log.metrics.goal_error_mm < 10.0
+
+
+@pytest.mark.parametrize("name", ["proactive", "reactive-traj"])
+def test_a_plan_beyond_the_bounds_is_followed_at_its_feasible_pace(
+    name: str, models: Path, env: SlipEnv
+) -> None:
+    """Bounds far below the plan's accelerations: the clock runs at the plan's feasible pace,
+    never faster, and the hand still reaches the goal, later by at least the time scaling."""
+    bounds = per_step_bounds(0.01)
+    ctl = make_controller(name, ControllerSettings(models_dir=str(models), trajectory=bounds))
+    assert isinstance(ctl, TrajectoryModulationController)
+    phases = [0.0]
+
+    def record(_env: object, _obs: object, info: object) -> None:
+        if info is not None:
+            phases.append(ctl.clock.phase)
+
+    log = run_trial(env, ctl, _spec(), on_step=record)
+    pace = feasible_pace(env.reference, bounds["lower"], bounds["upper"])
+    assert 0.3 < pace < 0.9
+    assert ctl.clock.pace == pace
+    assert np.all(np.diff(phases) <= pace + 1e-12)
+    change = np.abs(log.command[1:] - log.measured[:-1])  # from the twist each step observed
+    assert np.all(change <= np.asarray(bounds["upper"]) + 1e-6)
+    m = log.metrics
+    assert m.goal_error_mm < 10.0
+    assert m.overrun >= 1.0 / pace - 1.0 - 0.1
 
 
 def test_trajectory_controller_replays_the_plan_by_its_clock(models: Path, env: SlipEnv) -> None:

@@ -30,7 +30,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 
 def quat_to_matrix(q: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -246,14 +246,44 @@ def plan_progress(
     return min(max(along, 0.0), 1.0)
 
 
+def feasible_pace(plan: NDArray[np.float64], lower: ArrayLike, upper: ArrayLike) -> float:
+    """The fastest uniform pace (plan steps per control step, at most 1) at which ``plan``
+    [T, 6] (from rest) changes by no more than the per-step bounds ``lower`` [6] < 0 <
+    ``upper`` [6] (m/s, rad/s per control step).
+
+    Replayed at pace ``s``, a plan's twists scale by ``s`` and their changes per control step by
+    ``s²`` (time scaling), so a plan that accelerates harder than a controller's bounds allow
+    is followed on its own path at ``sqrt(bound / change)`` of its speed: all of it, so the
+    translation and the rotation stay together. Followed at its own pace, the bounded hand
+    would fall behind in the parts it cannot accelerate as planned, catch up later and brake
+    too late at the end."""
+    rows = np.asarray(plan, dtype=np.float64)
+    lo = np.asarray(lower, dtype=np.float64)
+    hi = np.asarray(upper, dtype=np.float64)
+    if rows.ndim != 2 or rows.shape[1] != 6 or lo.shape != (6,) or hi.shape != (6,):
+        raise ValueError(
+            f"plan must be [T, 6] and the bounds [6], got {rows.shape}, {lo.shape}, {hi.shape}"
+        )
+    if not (np.all(lo < 0.0) and np.all(hi > 0.0)):
+        raise ValueError(f"the bounds must be lower < 0 < upper, got {lo}, {hi}")
+    if rows.size == 0:
+        return 1.0
+    change = np.diff(rows, axis=0, prepend=np.zeros((1, 6)))
+    load = float(np.max(np.where(change > 0.0, change / hi, change / lo)))
+    # A plan at its bounds to the last bit of rounding is within them.
+    return 1.0 if load <= 1.0 + 1e-9 else 1.0 / math.sqrt(load)
+
+
 class PlanClock:
     """A trajectory controller's phase along its plan, in control steps, and its rate.
 
-    Starts at phase 0, rate 1. After every command it advances by the share of the planned
-    twist the command executed (:func:`plan_progress`, the new rate), never by less than
-    ``min_rate``; ahead, the plan is replayed at a rate that climbs back to 1 by at most
-    ``ramp`` per step (:meth:`schedule`). A hand slowed along its path finds the rest of the
-    plan waiting for it, and resumes the plan's pace at about the plan's own accelerations.
+    Starts at phase 0 at the plan's pace (1, or the :func:`feasible_pace` it is reset with).
+    After every command it advances by the share of the planned twist the command executed
+    (:func:`plan_progress`, the new rate), never by less than ``min_rate`` (or the pace, if
+    slower) nor by more than the pace; ahead, the plan is replayed at a rate that climbs back
+    to the pace by at most ``ramp`` per step (:meth:`schedule`). A hand slowed along its path
+    finds the rest of the plan waiting for it, and resumes the plan's pace at about the plan's
+    own accelerations.
 
     Args:
         min_rate: slowest rate, plan steps per control step: 0.5 lets a plan take at most twice
@@ -271,25 +301,32 @@ class PlanClock:
         self.ramp = float(ramp)
         self.phase = 0.0
         """Plan steps executed so far (fractional)."""
+        self.pace = 1.0
+        """The fastest rate, plan steps per control step (:func:`feasible_pace`)."""
         self.rate = 1.0
         """Plan steps executed by the last command."""
 
-    def reset(self) -> None:
-        """Back to the start of the plan, at its own pace."""
+    def reset(self, pace: float = 1.0) -> None:
+        """Back to the start of the plan, at ``pace`` (in (0, 1]; :func:`feasible_pace`)."""
+        if not 0.0 < pace <= 1.0:
+            raise ValueError(f"pace must be in (0, 1], got {pace}")
         self.phase = 0.0
-        self.rate = 1.0
+        self.pace = float(pace)
+        self.rate = self.pace
 
     def schedule(self, h: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """The next ``h`` steps: the phases [h] they start from and their rates [h]. Rate
-        ``j`` is ``min(1, rate + (j+1)·ramp)``, phase ``j`` the current phase plus the rates
+        ``j`` is ``min(pace, rate + (j+1)·ramp)``, phase ``j`` the current phase plus the rates
         before it; the reference twist of step ``j`` is rate ``j`` × the plan at phase ``j``."""
-        rates = np.minimum(1.0, self.rate + self.ramp * np.arange(1, h + 1, dtype=np.float64))
+        steps = np.arange(1, h + 1, dtype=np.float64)
+        rates = np.minimum(self.pace, self.rate + self.ramp * steps)
         phases = self.phase + np.concatenate(([0.0], np.cumsum(rates[:-1])))
         return phases, rates
 
     def advance(self, rate: float) -> None:
-        """Move on by ``rate`` plan steps (clipped to [``min_rate``, 1]), the new rate."""
-        self.rate = min(max(float(rate), self.min_rate), 1.0)
+        """Move on by ``rate`` plan steps (clipped to [min(``min_rate``, pace), pace]), the new
+        rate."""
+        self.rate = min(max(float(rate), min(self.min_rate, self.pace)), self.pace)
         self.phase += self.rate
 
 
@@ -299,6 +336,7 @@ __all__ = [
     "PathReference",
     "PlanClock",
     "Tracking",
+    "feasible_pace",
     "matrix_to_rotvec",
     "motion_steps",
     "plan_progress",

@@ -12,6 +12,9 @@ plan's path and change its timing: they follow the plan by their own
 :class:`~slipmpc.control.reference.PlanClock`, which advances by the share of the planned
 motion each command executes and returns to the plan's pace gradually, so a bend that slows
 the hand delays the rest of the plan rather than being caught up at the acceleration bounds.
+A plan that accelerates harder than the controller's bounds allow is followed on its path at
+the fastest uniform pace the bounds can follow (:func:`~slipmpc.control.reference.feasible_pace`),
+so that no part of the motion falls behind the rest.
 And both bend only while the plan moves: once it has come to rest, the reference is the pull
 that brings the hand to the goal pose and holds it there (at most 0.1 m/s), there is no planned
 motion left whose accelerations a bend could soften, and a bend would only move the object
@@ -28,7 +31,7 @@ from slipmpc.contract import HORIZON
 
 from .interface import Action, History, StepInfo, TrialInfo
 from .proactive import ProactiveController, ReactiveTrajectoryController
-from .reference import PlanClock, plan_progress
+from .reference import PlanClock, feasible_pace, plan_progress
 
 
 class TrajectoryModulationController:
@@ -40,7 +43,7 @@ class TrajectoryModulationController:
 
     Attributes:
         clock: where along the plan the controller is (:class:`PlanClock`, restarted with
-            every trial).
+            every trial at the plan's :func:`feasible_pace` for the core's bounds).
     """
 
     gripper = "franka"
@@ -70,9 +73,10 @@ class TrajectoryModulationController:
         The reference is the plan replayed from the clock's phase at the clock's schedule of
         rates, plus the pull back to the path's pose at that phase; the clock then advances by
         the share of the planned twist the command executed."""
-        if history.step == 0:
-            self.clock.reset()  # a new trial, whether or not reset() was called
         path = history.path
+        if history.step == 0:  # a new trial, whether or not reset() was called
+            config = self.core.config
+            self.clock.reset(feasible_pace(path.plan, config.lower, config.upper))
         o = history.current
         phases, rates = self.clock.schedule(HORIZON)
         planned = path.planned_twists(phases)
