@@ -268,6 +268,9 @@ def feasible_pace(plan: NDArray[np.float64], lower: ArrayLike, upper: ArrayLike)
         raise ValueError(f"the bounds must be lower < 0 < upper, got {lo}, {hi}")
     if rows.size == 0:
         return 1.0
+    # The first row counts as a change from rest too, although a clock at pace s asks for s (not
+    # s²) of it in its first step: the projection onto the bounds takes up that one step's excess,
+    # where a pace set by it would slow the whole plan for it.
     change = np.diff(rows, axis=0, prepend=np.zeros((1, 6)))
     load = float(np.max(np.where(change > 0.0, change / hi, change / lo)))
     # A plan at its bounds to the last bit of rounding is within them.
