@@ -194,3 +194,19 @@ def test_feasible_pace_refuses_bad_shapes_and_bounds() -> None:
         feasible_pace(np.zeros((4, 6)), -BOUND[:3], BOUND)
     with pytest.raises(ValueError, match="lower < 0 < upper"):
         feasible_pace(np.zeros((4, 6)), BOUND, BOUND)
+
+
+def test_the_pull_is_stronger_once_the_plan_has_come_to_rest() -> None:
+    """Moving, the plan's twists carry the hand and the pull is gentle; at rest the pull alone
+    brings it to the goal, at the settling gain (both saturate at the same caps)."""
+    path = _path()
+    tracking = path.tracking
+    assert tracking.settle_gain > tracking.gain
+    off = np.array([0.004, 0.0, 0.0])
+    rest = path.motion_steps
+    moving = path.correction(rest - 0.5, path.planned_pose(rest - 0.5)[0] - off, START_QUAT)
+    resting = path.correction(rest, path.planned_pose(rest)[0] - off, START_QUAT)
+    np.testing.assert_allclose(moving[:3], tracking.gain * off, atol=1e-12)
+    np.testing.assert_allclose(resting[:3], tracking.settle_gain * off, atol=1e-12)
+    far = path.correction(rest + 3, path.goal_pos - 10 * off, START_QUAT)
+    assert float(np.linalg.norm(far[:3])) == pytest.approx(tracking.max_linear)

@@ -85,7 +85,12 @@ class Tracking:
     """How strongly the reference pulls the hand back to the planned path.
 
     Attributes:
-        gain: 1/s, twist per unit pose error (a time constant of ``1/gain`` s).
+        gain: 1/s, twist per unit pose error while the plan moves (a time constant of
+            ``1/gain`` s): gentle, as the plan's own twists do the moving.
+        settle_gain: 1/s, the same once the plan has come to rest, when the pull alone brings
+            the hand the rest of the way to the goal (a hand a bend left 3 cm off it: within
+            the goal's tolerance in about 0.3 s instead of 0.9 s at ``gain``; chosen on the
+            training objects, docs/results.md).
         max_linear: m/s, the largest linear pull.
         max_angular: rad/s, the largest angular pull.
         goal_tolerance: m, how close to the goal position the hand must come.
@@ -94,6 +99,7 @@ class Tracking:
     """
 
     gain: float = 2.0
+    settle_gain: float = 8.0
     max_linear: float = 0.1
     max_angular: float = 0.3
     goal_tolerance: float = 0.005
@@ -182,10 +188,12 @@ class PathReference:
     def correction(
         self, t: float, pos: NDArray[np.float64], quat: NDArray[np.float64]
     ) -> NDArray[np.float64]:
-        """[6] the twist that pulls the hand back to the planned pose of phase ``t``."""
+        """[6] the twist that pulls the hand back to the planned pose of phase ``t`` (with
+        :attr:`Tracking.settle_gain` from the plan's rest on, :attr:`motion_steps`)."""
         e_pos, e_rot = self.pose_error(t, pos, quat)
         g = self.tracking
-        out = np.concatenate((g.gain * e_pos, g.gain * e_rot))
+        gain = g.gain if t < self.motion_steps else g.settle_gain
+        out = np.concatenate((gain * e_pos, gain * e_rot))
         for sl, cap in ((slice(0, 3), g.max_linear), (slice(3, 6), g.max_angular)):
             n = float(np.linalg.norm(out[sl]))
             if n > cap:
