@@ -202,11 +202,17 @@ def test_the_pull_is_stronger_once_the_plan_has_come_to_rest() -> None:
     path = _path()
     tracking = path.tracking
     assert tracking.settle_gain > tracking.gain
-    off = np.array([0.004, 0.0, 0.0])
+    tol = tracking.goal_tolerance
+    off = np.array([2.0 * tol, 0.0, 0.0])
     rest = path.motion_steps
     moving = path.correction(rest - 0.5, path.planned_pose(rest - 0.5)[0] - off, START_QUAT)
     resting = path.correction(rest, path.planned_pose(rest)[0] - off, START_QUAT)
     np.testing.assert_allclose(moving[:3], tracking.gain * off, atol=1e-12)
-    np.testing.assert_allclose(resting[:3], tracking.settle_gain * off, atol=1e-12)
+    # gain up to the tolerance, the settling gain beyond: continuous at the tolerance
+    want = tracking.gain * tol + tracking.settle_gain * tol
+    np.testing.assert_allclose(resting[:3], [want, 0.0, 0.0], atol=1e-12)
+    inside = path.correction(rest, path.planned_pose(rest)[0] - 0.5 * off, START_QUAT)
+    np.testing.assert_allclose(inside[:3], tracking.gain * 0.5 * off, atol=1e-12)
+    assert tracking.gain * tol == pytest.approx(tracking.still)  # enters the tolerance still
     far = path.correction(rest + 3, path.goal_pos - 10 * off, START_QUAT)
     assert float(np.linalg.norm(far[:3])) == pytest.approx(tracking.max_linear)

@@ -87,10 +87,11 @@ class Tracking:
     Attributes:
         gain: 1/s, twist per unit pose error while the plan moves (a time constant of
             ``1/gain`` s): gentle, as the plan's own twists do the moving.
-        settle_gain: 1/s, the same once the plan has come to rest, when the pull alone brings
-            the hand the rest of the way to the goal (a hand a bend left 3 cm off it: within
-            the goal's tolerance in about 0.3 s instead of 0.9 s at ``gain``; chosen on the
-            training objects, docs/results.md).
+        settle_gain: 1/s, the same beyond the goal's tolerances once the plan has come to rest,
+            when the pull alone brings the hand the rest of the way (within them, ``gain``: the
+            hand enters the tolerance at about the ``still`` speed). A hand a bend left 3 cm
+            off the goal is within its tolerance in about 0.35 s instead of 0.9 s at ``gain``
+            alone (chosen on the training objects, docs/results.md).
         max_linear: m/s, the largest linear pull.
         max_angular: rad/s, the largest angular pull.
         goal_tolerance: m, how close to the goal position the hand must come.
@@ -188,17 +189,35 @@ class PathReference:
     def correction(
         self, t: float, pos: NDArray[np.float64], quat: NDArray[np.float64]
     ) -> NDArray[np.float64]:
-        """[6] the twist that pulls the hand back to the planned pose of phase ``t`` (with
-        :attr:`Tracking.settle_gain` from the plan's rest on, :attr:`motion_steps`)."""
+        """[6] the twist that pulls the hand back to the planned pose of phase ``t``: ``gain``
+        × the error while the plan moves; from its rest on (:attr:`motion_steps`), ``gain`` ×
+        the error up to the goal's tolerance plus ``settle_gain`` × the rest of it (see
+        :class:`Tracking`)."""
         e_pos, e_rot = self.pose_error(t, pos, quat)
         g = self.tracking
-        gain = g.gain if t < self.motion_steps else g.settle_gain
-        out = np.concatenate((gain * e_pos, gain * e_rot))
+        if t < self.motion_steps:
+            out = np.concatenate((g.gain * e_pos, g.gain * e_rot))
+        else:
+            out = np.concatenate(
+                (self._settling(e_pos, g.goal_tolerance), self._settling(e_rot, g.goal_angle))
+            )
         for sl, cap in ((slice(0, 3), g.max_linear), (slice(3, 6), g.max_angular)):
             n = float(np.linalg.norm(out[sl]))
             if n > cap:
                 out[sl] *= cap / n
         return out
+
+    def _settling(self, error: NDArray[np.float64], tolerance: float) -> NDArray[np.float64]:
+        """[3] the settling pull for a position or rotation ``error`` [3]: continuous, ``gain``
+        up to ``tolerance`` and ``settle_gain`` beyond it."""
+        g = self.tracking
+        size = float(np.linalg.norm(error))
+        if size <= tolerance:
+            near: NDArray[np.float64] = g.gain * error
+            return near
+        speed = g.gain * tolerance + g.settle_gain * (size - tolerance)
+        far: NDArray[np.float64] = error * (speed / size)
+        return far
 
     def window(
         self, t: float, pos: NDArray[np.float64], quat: NDArray[np.float64], h: int
