@@ -216,3 +216,10 @@ def test_the_pull_is_stronger_once_the_plan_has_come_to_rest() -> None:
     assert tracking.gain * tol == pytest.approx(tracking.still)  # enters the tolerance still
     far = path.correction(rest + 3, path.goal_pos - 10 * off, START_QUAT)
     assert float(np.linalg.norm(far[:3])) == pytest.approx(tracking.max_linear)
+    # rotations the same way, with the goal's angle as their tolerance
+    e_rot = path.pose_error(rest, path.goal_pos, START_QUAT)[1]
+    size, angle = float(np.linalg.norm(e_rot)), tracking.goal_angle
+    speed = tracking.gain * angle + tracking.settle_gain * (size - angle)
+    assert angle < size
+    assert speed < tracking.max_angular
+    np.testing.assert_allclose(resting[3:], e_rot * speed / size, rtol=1e-9)

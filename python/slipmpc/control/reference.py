@@ -90,7 +90,7 @@ class Tracking:
         settle_gain: 1/s, the same beyond the goal's tolerances once the plan has come to rest,
             when the pull alone brings the hand the rest of the way (within them, ``gain``: the
             hand enters the tolerance at about the ``still`` speed). A hand a bend left 3 cm
-            off the goal is within its tolerance in about 0.35 s instead of 0.9 s at ``gain``
+            off the goal is within its tolerance in about 0.4 s instead of 0.9 s at ``gain``
             alone (chosen on the training objects, docs/results.md).
         max_linear: m/s, the largest linear pull.
         max_angular: rad/s, the largest angular pull.
