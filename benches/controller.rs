@@ -100,22 +100,33 @@ fn step(c: &mut Criterion) {
         threshold: 1e-6,
         ..defaults.clone()
     };
-    // The README's real-time budgets: 48 samples, 6 elites and 40 samples, 5 elites (neither
-    // measurably worse than the default in closed loop).
-    let full_48 = OptimiserConfig {
-        samples: 48,
-        elites: 6,
+    // The paper's budget (64 samples, 8 elites) beside the default (40 × 3), and a budget whose
+    // optimised steps take ≤ 10 ms on an AVX2 core but which slips more in closed loop
+    // (docs/performance.md#closed-loop-budget).
+    let full_64 = OptimiserConfig {
+        samples: 64,
+        elites: 8,
         ..full.clone()
     };
-    let full_40 = OptimiserConfig {
-        samples: 40,
-        elites: 5,
+    let full_24x2 = OptimiserConfig {
+        samples: 24,
+        iterations: 2,
+        elites: 4,
         ..full.clone()
     };
     // Paper-size models (hidden 200) with the fp32 and the int8 rollout graph, and the small
     // variant (hidden 64), where they are shipped.
     let cases = [
-        ("paper", "", "", vec![("fast_path", &fast), ("full", &full)]),
+        (
+            "paper",
+            "",
+            "",
+            vec![
+                ("fast_path", &fast),
+                ("full", &full),
+                ("full_64_samples", &full_64),
+            ],
+        ),
         (
             "paper_int8",
             "",
@@ -123,8 +134,8 @@ fn step(c: &mut Criterion) {
             vec![
                 ("fast_path", &fast),
                 ("full", &full),
-                ("full_48_samples", &full_48),
-                ("full_40_samples", &full_40),
+                ("full_64_samples", &full_64),
+                ("full_24x2", &full_24x2),
             ],
         ),
         (

@@ -1,21 +1,22 @@
 """Probe: closed-loop effect of the proactive optimiser's budget, model size and precision.
 
-Runs the proactive controller with the default (tuned) ``slipmpc.OptimiserConfig`` at several
-budgets (samples × iterations) with the paper-size models (fp32 and the int8 rollout graph) and
-the small models, beside open loop, on Table 1's conditions (test objects × TM-1/2/3 ×
-trapezoid/cubic/quintic, seeds ``0..repeats-1``; 135 trials per row at the default 5 repeats),
-and writes per row the mean RTS, MOR and DRT, the share of trials with RTS = 0, the controller
-time of the steps that optimised and of those that took the fast path (p50/p99, ms) and of all
-steps (mean, ms), the per-trial RTS, and the mean RTS difference to the default row on the same
-trials with two paired bootstrap 95 % intervals (most trials have RTS 0, so a few trials move a
-row's mean: the intervals say which differences are real). One resamples trials; the other
-resamples the 27 conditions (object × motion × profile) with all their seeds, for trials of one
-condition are not independent of each other. A difference is taken as real when neither
-interval holds 0.
+Runs the proactive controller with the default ``slipmpc.OptimiserConfig`` (int8 rollouts,
+40 × 3) and at smaller budgets (samples × iterations), in fp32 and with the small models,
+beside open loop, on the tuning's conditions (the training objects the tuning uses × TM-1/2/3 ×
+trapezoid/quintic, seeds ``100..100+repeats-1``; 90 trials per row at the default 3 repeats:
+a budget is a setting, chosen on training objects like the others), and writes per row the
+mean RTS, MOR and DRT, the share of trials with RTS = 0, the median completion-time overrun,
+the controller time of the steps that optimised and of those that took the fast path (p50/p99,
+ms) and of all steps (mean, ms), the per-trial RTS and MOR, and the mean RTS and MOR differences
+to the default row on the same trials with two paired bootstrap 95 % intervals each (most
+trials have RTS 0, so a few trials move a row's mean: the intervals say which differences are
+real). One resamples trials; the other resamples the 30 conditions (object × motion × profile)
+with all their seeds, for trials of one condition are not independent of each other. A
+difference is taken as real when neither interval holds 0.
 
     python docs/analysis/optimiser_budget_probe.py --out docs/results/tuning/budget_probe.json
-    python docs/analysis/optimiser_budget_probe.py --repeats 15 --row "paper int8, 48 × 2" \
-        --out docs/results/tuning/budget_probe_r15.json       # a few rows, tighter intervals
+    python docs/analysis/optimiser_budget_probe.py --repeats 6 --row "paper int8, 20 × 2" \
+        --out docs/results/tuning/budget_probe_r6.json       # a few rows, tighter intervals
     python docs/analysis/optimiser_budget_probe.py --reanalyse docs/results/tuning/*.json
         # recompute the intervals of written files from their per-trial RTS
 """
@@ -29,41 +30,49 @@ import time
 import numpy as np
 
 from slipmpc.control.factory import ControllerSettings
+from slipmpc.eval.experiments import TUNE_OBJECTS
 from slipmpc.eval.parallel import Job, run_jobs
 from slipmpc.eval.runner import TrialSpec
 from slipmpc.result_files import write_json
-from slipmpc.sim.objects import TEST_OBJECTS
-from slipmpc.sim.trajectories import MOTIONS, PROFILES
+from slipmpc.sim.trajectories import MOTIONS
 
 # tag → (model variant, rollout precision, optimiser overrides). Elites scale with the
-# population as in the default (8 of 64), never below 4.
+# population as in the default (5 of 40), never below 4.
 BUDGETS: dict[str, tuple[str, str, dict[str, int]]] = {
-    "paper, 64 × 3 (default)": ("paper", "fp32", {}),
-    "paper, 32 × 3": ("paper", "fp32", {"samples": 32, "elites": 6}),
-    "paper int8, 64 × 3": ("paper", "int8", {}),
-    "paper int8, 40 × 3": ("paper", "int8", {"samples": 40, "elites": 5}),
-    "small, 64 × 3": ("small", "fp32", {}),
+    "paper int8, 40 × 3 (default)": ("paper", "int8", {}),
+    "paper int8, 24 × 3": ("paper", "int8", {"samples": 24, "elites": 4}),
+    "paper int8, 24 × 2": ("paper", "int8", {"samples": 24, "iterations": 2, "elites": 4}),
+    "paper int8, 20 × 2": ("paper", "int8", {"samples": 20, "iterations": 2, "elites": 4}),
+    "paper int8, 16 × 2": ("paper", "int8", {"samples": 16, "iterations": 2, "elites": 4}),
+    "paper int8, 64 × 3": ("paper", "int8", {"samples": 64, "elites": 8}),
+    "paper int8, 96 × 3": ("paper", "int8", {"samples": 96, "elites": 12}),
+    "paper fp32, 40 × 3": ("paper", "fp32", {}),
+    "paper fp32, 64 × 3": ("paper", "fp32", {"samples": 64, "elites": 8}),
+    "small fp32, 40 × 3": ("small", "fp32", {}),
 }
+PROFILES = ("trapezoid", "quintic")  # the tuning's
 
 
-def _rts_by_trial(results: list, tag: str) -> dict[str, int]:
-    """RTS of each trial of ``tag``, keyed by its condition and seed (results come unordered)."""
+def _by_trial(results: list, tag: str, metric: str) -> dict[str, float]:
+    """``metric`` of each trial of ``tag``, keyed by its condition and seed (results come
+    unordered)."""
     out = {}
     for r in results:
         if r.job.tag == tag:
             s = r.job.spec
-            out[f"{s.object}/{s.motion}/{s.profile}/{s.seed}"] = int(r.metrics["rts"])
+            out[f"{s.object}/{s.motion}/{s.profile}/{s.seed}"] = float(r.metrics[metric])
     return out
 
 
-def _paired_rts_diff(
-    rts: dict[str, int], base: dict[str, int], draws: int = 10_000
+def _paired_diff(
+    values: dict[str, float], base: dict[str, float], metric: str, draws: int = 10_000
 ) -> dict[str, float]:
-    """Mean RTS difference to ``base`` over the same trials (paired: the spread the two rows
-    share cancels), with bootstrap 95 % intervals resampling trials (``rts_diff_ci95_*``)
-    and resampling conditions with all their seeds (``rts_diff_ci95_*_conditions``)."""
-    keys = sorted(rts.keys() & base.keys())
-    d = np.array([rts[k] - base[k] for k in keys], float)
+    """Mean ``metric`` difference to ``base`` over the same trials (paired: the spread the two
+    rows share cancels), with bootstrap 95 % intervals resampling trials
+    (``{metric}_diff_ci95_*``) and resampling conditions with all their seeds
+    (``{metric}_diff_ci95_*_conditions``)."""
+    keys = sorted(values.keys() & base.keys())
+    d = np.array([values[k] - base[k] for k in keys], float)
     rng = np.random.default_rng(0)
     idx = rng.integers(0, d.size, (draws, d.size))
     lo, hi = np.percentile(d[idx].mean(axis=1), [2.5, 97.5])
@@ -77,32 +86,38 @@ def _paired_rts_diff(
     means = total[pick].sum(axis=1) / count[pick].sum(axis=1)
     clo, chi = np.percentile(means, [2.5, 97.5])
     return {
-        "rts_diff_vs_default": float(d.mean()),
-        "rts_diff_ci95_lo": float(lo),
-        "rts_diff_ci95_hi": float(hi),
-        "rts_diff_ci95_lo_conditions": float(clo),
-        "rts_diff_ci95_hi_conditions": float(chi),
+        f"{metric}_diff_vs_default": float(d.mean()),
+        f"{metric}_diff_ci95_lo": float(lo),
+        f"{metric}_diff_ci95_hi": float(hi),
+        f"{metric}_diff_ci95_lo_conditions": float(clo),
+        f"{metric}_diff_ci95_hi_conditions": float(chi),
         "conditions": len(conditions),
     }
 
 
+PAIRED = ("rts", "mor_deg")
+"""Metrics whose paired differences to the default row are written."""
+
+
 def reanalyse(path: str) -> None:
-    """Recompute the intervals of a written file from its rows' per-trial RTS."""
+    """Recompute the intervals of a written file from its rows' per-trial values."""
     with open(path) as f:
         out = json.load(f)
     keys = out["trial_keys"]
     default = next(iter(BUDGETS))
-    base = dict(zip(keys, out[default]["rts_per_trial"], strict=True))
-    for tag, row in out.items():
-        if isinstance(row, dict) and "rts_diff_vs_default" in row:
-            rts = dict(zip(keys, row["rts_per_trial"], strict=True))
-            row.update(_paired_rts_diff(rts, base))
-            print(
-                f"{path}: {tag}: {row['rts_diff_vs_default']:+.2f} "
-                f"trials [{row['rts_diff_ci95_lo']:+.2f}, {row['rts_diff_ci95_hi']:+.2f}] "
-                f"conditions [{row['rts_diff_ci95_lo_conditions']:+.2f}, "
-                f"{row['rts_diff_ci95_hi_conditions']:+.2f}]"
-            )
+    for metric in PAIRED:
+        base = dict(zip(keys, out[default][f"{metric}_per_trial"], strict=True))
+        for tag, row in out.items():
+            if isinstance(row, dict) and f"{metric}_diff_vs_default" in row:
+                values = dict(zip(keys, row[f"{metric}_per_trial"], strict=True))
+                row.update(_paired_diff(values, base, metric))
+                print(
+                    f"{path}: {tag}: {metric} {row[f'{metric}_diff_vs_default']:+.2f} "
+                    f"trials [{row[f'{metric}_diff_ci95_lo']:+.2f}, "
+                    f"{row[f'{metric}_diff_ci95_hi']:+.2f}] conditions "
+                    f"[{row[f'{metric}_diff_ci95_lo_conditions']:+.2f}, "
+                    f"{row[f'{metric}_diff_ci95_hi_conditions']:+.2f}]"
+                )
     write_json(path, out)
 
 
@@ -110,7 +125,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out")
     ap.add_argument("--reanalyse", nargs="+", metavar="FILE", help="recompute intervals, no runs")
-    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument(
         "--row",
@@ -128,8 +143,8 @@ def main() -> None:
     default = next(iter(BUDGETS))
     tags = [default, *(args.row or list(BUDGETS)[1:])]
     specs = [
-        TrialSpec(o, m, p, seed=r)
-        for o in TEST_OBJECTS
+        TrialSpec(o, m, p, seed=100 + r)
+        for o in TUNE_OBJECTS
         for m in MOTIONS
         for p in PROFILES
         for r in range(args.repeats)
@@ -142,18 +157,24 @@ def main() -> None:
     t0 = time.perf_counter()
     results = run_jobs(jobs, ControllerSettings(), args.workers, True, "budget")
     out: dict[str, object] = {
-        "conditions": "test objects × TM-1/2/3 × trapezoid/cubic/quintic",
+        "conditions": f"{list(TUNE_OBJECTS)} × TM-1/2/3 × trapezoid/quintic, seeds from 100",
         "repeats": args.repeats,
         "wall_s": time.perf_counter() - t0,
     }
-    per_trial = {tag: _rts_by_trial(results, tag) for tag in ["open loop", *tags]}
-    out["trial_keys"] = sorted(per_trial[default])  # the order of every row's rts_per_trial
+    per_trial = {
+        metric: {tag: _by_trial(results, tag, metric) for tag in ["open loop", *tags]}
+        for metric in PAIRED
+    }
+    keys = sorted(per_trial["rts"][default])
+    out["trial_keys"] = keys  # the order of every *_per_trial
     for tag in ["open loop", *tags]:
         rows = [r for r in results if r.job.tag == tag]
         m = [r.metrics for r in rows]
         row: dict[str, float] = {k: float(np.mean([x[k] for x in m])) for k in ("rts", "mor_deg")}
         row["rts_zero_share"] = float(np.mean([x["rts"] == 0 for x in m]))
         row["drt"] = float(np.mean([x["drt"] for x in m]))
+        row["overrun_median"] = float(np.nanmedian([x["overrun"] for x in m]))
+        row["goal_error_mm_max"] = float(np.nanmax([x["goal_error_mm"] for x in m]))
         row["et_ms_mean"] = float(np.mean([x["et_ms"] for x in m]))
         series = [r.series for r in rows if r.series is not None]
         if series:
@@ -178,10 +199,11 @@ def main() -> None:
             pairs = np.concatenate([a[1:][a[:-1]] for a in after])
             if pairs.size:
                 row["optimised_after_optimised"] = float(pairs.mean())
-        if tag != default:
-            row.update(_paired_rts_diff(per_trial[tag], per_trial[default]))
+        for metric in PAIRED:
+            if tag != default:
+                row.update(_paired_diff(per_trial[metric][tag], per_trial[metric][default], metric))
+            row[f"{metric}_per_trial"] = [per_trial[metric][tag][k] for k in keys]
         row["trials"] = len(rows)
-        row["rts_per_trial"] = [per_trial[tag][k] for k in sorted(per_trial[tag])]
         out[tag] = row
         print(
             f"{tag:26s} "
