@@ -14,6 +14,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import slipmpc.gym  # registers the environments
+from slipmpc.control.factory import make_controller
 from slipmpc.gym import ACTION_ANGULAR, ACTION_LINEAR, CarryEnv, RateLimiter, RewardWeights
 from slipmpc.sim.env import cartesian_fault
 from slipmpc.sim.objects import TEST_OBJECTS
@@ -173,6 +174,37 @@ def test_bad_input_is_refused_with_a_message() -> None:
         env.step(np.full(6, np.nan))
     with pytest.raises(ValueError, match="render_mode"):
         CarryEnv(render_mode="human")
+
+
+def test_the_projects_controllers_act_on_the_episodes_history() -> None:
+    env = CarryEnv()
+    with pytest.raises(gym.error.ResetNeeded):
+        _ = env.history
+    with pytest.raises(gym.error.ResetNeeded):
+        _ = env.trial_info
+    obs, info = env.reset(seed=0, options=SHORT)
+    trial = env.trial_info
+    assert (trial.object_name, trial.motion, trial.profile) == ("Domino", "tm1", "trapezoid")
+    assert trial.reference is env.history.reference
+    # Open loop through the history is the observation's reference, step by step.
+    ol = make_controller("open-loop")
+    ol.reset(trial)
+    for _ in range(5):
+        twist = ol.act(env.history).twist
+        np.testing.assert_allclose(twist, obs["reference"][0], atol=1e-6)
+        obs, *_ = env.step(twist.astype(np.float32))
+    # The proactive controller follows the plan by its own clock and brings the packet home.
+    env.reset(seed=0, options=SHORT)
+    pro = make_controller("proactive")
+    pro.reset(env.trial_info)
+    terminated = truncated = False
+    while not (terminated or truncated):
+        action = pro.act(env.history)
+        obs, _, terminated, truncated, info = env.step(action.twist.astype(np.float32))
+    assert terminated
+    assert not info["dropped"]
+    assert info["distance_m"] < 0.01
+    assert pro.clock.phase > 0.0  # type: ignore[attr-defined]
 
 
 def test_render_draws_the_grasp() -> None:

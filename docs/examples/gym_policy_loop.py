@@ -10,7 +10,6 @@ in-hand rotation (MOR) and whether they reached the goal without passing 6°.
 from __future__ import annotations
 
 import argparse
-from collections import deque
 from pathlib import Path
 from typing import Any
 
@@ -18,8 +17,8 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 
-import slipmpc
 import slipmpc.gym  # registers slipmpc/Carry-v0 and its variants
+from slipmpc.control.factory import make_controller
 from slipmpc.video import VideoWriter
 
 Obs = dict[str, NDArray[np.float32]]
@@ -31,24 +30,24 @@ def follow_reference(obs: Obs) -> NDArray[np.float32]:
 
 
 class ProactivePolicy:
-    """The project's proactive controller as a policy: it predicts slip over the horizon from
-    the tactile context and bends the reference by the least amount that avoids it."""
+    """The project's proactive controller as a policy, as the closed loop runs it: it predicts
+    slip over the horizon from the tactile context and bends the plan by the least amount that
+    avoids it, following the plan by its own clock (a hand it slows finds the rest of the plan
+    waiting). It acts on the environment's history (the plan and every observation), not on
+    the observation's time-indexed reference."""
 
-    def __init__(self) -> None:
-        self.controller = slipmpc.ProactiveController.from_pretrained()
-        self.twists: deque[NDArray[np.float32]] = deque(maxlen=10)
+    def __init__(self, env: gym.Env[Obs, Any]) -> None:
+        carry = env.unwrapped
+        assert isinstance(carry, slipmpc.gym.CarryEnv)
+        self.env = carry
+        self.controller = make_controller("proactive")
 
     def reset(self, obs: Obs) -> None:
-        self.controller.reset()
-        self.twists.clear()
-        self.twists.extend([obs["twist"]] * 9)  # start-padded, as the models were trained
+        self.controller.reset(self.env.trial_info)
 
     def __call__(self, obs: Obs) -> NDArray[np.float32]:
-        self.twists.append(obs["twist"])  # measured twists t-9..t
-        r = self.controller.step(
-            obs["tactile"], np.stack(self.twists), obs["reference"], obs["twist"]
-        )
-        return np.asarray(r.command, dtype=np.float32)
+        action = self.controller.act(self.env.history)
+        return np.asarray(action.twist, dtype=np.float32)
 
 
 def episode(
@@ -88,7 +87,10 @@ def main() -> None:
         motion, profile = rng.choice(["TM-1", "TM-2", "TM-3"]), rng.choice(["trapezoid", "cubic"])
         options = {"object": args.object, "motion": str(motion), "profile": str(profile)}
         last = k == args.episodes - 1
-        for name, policy in (("reference", follow_reference), ("proactive", ProactivePolicy())):
+        for name, policy in (
+            ("reference", follow_reference),
+            ("proactive", ProactivePolicy(env)),
+        ):
             video = (
                 args.video.with_stem(f"{args.video.stem}_{name}") if args.video and last else None
             )

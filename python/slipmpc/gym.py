@@ -35,9 +35,14 @@ Observation (a Dict of float32 Boxes):
   taxel (shear x, shear y, normal z): the slip models' tactile context;
 * ``twist`` [6] (m/s, rad/s): the measured TCP twist, base frame;
 * ``pose`` [7]: TCP position (m) and orientation quaternion (w, x, y, z), base frame;
-* ``reference`` [10, 6] (m/s, rad/s): the plan's twists from now (zeros past its end) plus the
-  pull back to its path, what the project's controllers follow;
+* ``reference`` [10, 6] (m/s, rad/s): the plan's twists from the time step (zeros past its end)
+  plus the pull back to its path, what open loop follows;
 * ``goal`` [3] m: goal position minus TCP position.
+
+The project's trajectory controllers follow the plan by their own clock instead (a hand they
+slow finds the rest of the plan waiting): they act on the episode's history,
+``make_controller("proactive").act(env.unwrapped.history)`` (:attr:`CarryEnv.history`, and
+:attr:`CarryEnv.trial_info` for their ``reset``).
 
 Action: the twist to reach at the end of the period, ``[v_x, v_y, v_z, ω_x, ω_y, ω_z]`` in
 m/s and rad/s, each component within ±0.98 m/s / ±1.44 rad/s (the Panda's Cartesian speed
@@ -88,7 +93,7 @@ from slipmpc.contract import (
     SLIP_THRESHOLD_DEG,
     Observation,
 )
-from slipmpc.control.interface import History
+from slipmpc.control.interface import History, TrialInfo
 from slipmpc.control.reference import motion_steps
 from slipmpc.eval.runner import FINISH_TIME_MIN, normalise_motion, normalise_profile
 from slipmpc.sim.env import EnvConfig, SlipEnv
@@ -303,6 +308,7 @@ class CarryEnv(gym.Env[dict[str, Any], NDArray[Any]]):
         )
         self.observation_space = self._obs_space
         self._hist: History | None = None
+        self._trial: TrialInfo | None = None
         self._over = True
         self._renderer: SceneRenderer | None = None
         self._overlay: TactileOverlay | None = None
@@ -362,6 +368,16 @@ class CarryEnv(gym.Env[dict[str, Any], NDArray[Any]]):
             max_steps=len(plan) + finish,
         )
         self._hist = History(self.sim.reference, [obs], dt=self.dt)
+        self._trial = TrialInfo(
+            obj.name,
+            motion,
+            profile,
+            self.sim.reference,
+            self.dt,
+            sensor_seed,
+            grip_force=float(force),
+            safe_force=obj.max_grip_force,
+        )
         self._d0 = max(1e-3, self._distance(obs))
         self._max_rotation = abs(obs.rotation_deg)
         self._crushed = obs.crushed
@@ -414,6 +430,32 @@ class CarryEnv(gym.Env[dict[str, Any], NDArray[Any]]):
         self._over = terminated or truncated
         info = self._info(obs, twist, arrived)
         return self._observation(), float(reward), terminated, truncated, info
+
+    @property
+    def history(self) -> History:
+        """The episode so far: the plan (``history.path``, a
+        :class:`~slipmpc.control.reference.PathReference`) and every observation, what the
+        project's controllers act on (``make_controller(name).act(env.unwrapped.history)``).
+
+        Raises:
+            gymnasium.error.ResetNeeded: before the first :meth:`reset`.
+        """
+        if self._hist is None:
+            raise gym.error.ResetNeeded("no episode yet: call reset()")
+        return self._hist
+
+    @property
+    def trial_info(self) -> TrialInfo:
+        """What a controller is told at the start of the episode (its ``reset`` argument):
+        object, motion, profile, plan, control period, sensor seed, grip force and the
+        object's safe force.
+
+        Raises:
+            gymnasium.error.ResetNeeded: before the first :meth:`reset`.
+        """
+        if self._trial is None:
+            raise gym.error.ResetNeeded("no episode yet: call reset()")
+        return self._trial
 
     def _distance(self, obs: Observation) -> float:
         assert self._hist is not None
