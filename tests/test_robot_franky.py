@@ -160,6 +160,36 @@ def test_a_command_beyond_a_joint_limit_is_refused_and_the_arm_stops(
     assert q1 < 0.25
 
 
+def test_a_command_beyond_a_joint_speed_limit_is_slowed_and_the_trial_completes(
+    server: fsim.FrankySimServer, recording: Path
+) -> None:
+    """With joint 1's speed limit narrowed (in software) below what TM-1 asks of it, the
+    backend slows the commands along their own direction instead of refusing them: the
+    trial reaches the goal, the slowed steps are flagged, and what was sent kept joint 1
+    within the narrowed limit by the arm's own model."""
+    speed = (0.4, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61)
+    limits = JointLimits(speed=speed)
+    backend = _backend(server, recording, joint_limits=limits)
+    task = _task()
+    try:
+        res = RobotLoop(backend).run(OpenLoopController(), task)  # type: ignore[arg-type]
+        _assert_at_rest(backend)
+    finally:
+        backend.close()  # type: ignore[attr-defined]
+    _keep(res, "franky_sim_joint_speed")
+    assert res.stop.reason == "completed", res.stop.message
+    slowed = res.series["saturated"]
+    assert slowed.any()
+    sent = res.series["command"][slowed]
+    raw = res.series["raw_command"][slowed]
+    # slowed along the command's own direction (within a degree: the loop's acceleration and
+    # jerk limits shape each change from the last, slowed command)
+    dots = np.sum(sent * raw, axis=1) / (np.linalg.norm(sent, axis=1) * np.linalg.norm(raw, axis=1))
+    assert np.all(dots > np.cos(np.radians(1.0))), dots
+    assert np.all(np.linalg.norm(sent, axis=1) < np.linalg.norm(raw, axis=1))
+    assert np.linalg.norm(res.series["hand_pos"][-1] - np.asarray(SPEC.goal)) < 0.01
+
+
 def test_ctrl_c_mid_motion_decelerates_within_the_bounds(
     server: fsim.FrankySimServer, recording: Path
 ) -> None:

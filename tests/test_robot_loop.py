@@ -104,6 +104,34 @@ def test_joint_check_names_the_joint_and_the_limit() -> None:
         lim.joint_velocities(np.zeros((7, 6)), np.zeros(6))
 
 
+def test_joint_speed_scale_slows_a_twist_into_the_limits_at_the_postures_it_visits() -> None:
+    q = np.array([0.0, 0.0, 0.0, -1.57, 0.0, 1.57, 0.785])
+
+    def jacobian(qk: np.ndarray) -> np.ndarray:
+        # Joint 1 carries v_x, less of it the further it has turned: a fast twist needs the
+        # joint faster at the postures it reaches than where it starts.
+        j = np.eye(6, 7)
+        j[0, 0] = 1.0 / (1.0 + 0.5 * abs(qk[0]))
+        return j
+
+    twist = np.array([3.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    s = lim.joint_speed_scale(q, lambda k: [k * twist] * 4, 0.05, jacobian)
+    start_only = 0.95 * 2.175 / 3.0  # what the starting posture alone would allow
+    assert 0.0 < s < start_only
+    lim.check_joint_path(q, [s * twist] * 4, 0.05, jacobian)  # slowed, it fits
+    # ... and not much slower than it must: the largest factor that fits, by bisection
+    lo, hi = 0.0, 1.0
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        try:
+            lim.check_joint_path(q, [mid * twist] * 4, 0.05, jacobian)
+            lo = mid
+        except LimitError:
+            hi = mid
+    assert 0.99 * lo <= s <= lo
+    assert lim.joint_speed_scale(q, lambda k: [0.2 * k * twist] * 4, 0.05, jacobian) == 1.0
+
+
 def test_acceleration_bounds_are_the_controllers_own() -> None:
     proactive = make_controller("proactive")
     lower, upper, source = lim.acceleration_bounds(proactive)
@@ -226,11 +254,14 @@ def test_sigint_stops_the_run_and_is_deferred_during_the_ramp(env: SlipEnv) -> N
     sent_second: list[bool] = []
 
     class Interrupting(MujocoBackend):
-        def send(self, twist: np.ndarray, force: float | None, stopping: bool = False) -> None:
-            super().send(twist, force, stopping)
+        def send(
+            self, twist: np.ndarray, force: float | None, stopping: bool = False
+        ) -> np.ndarray:
+            executed = super().send(twist, force, stopping)
             if stopping and not sent_second:
                 sent_second.append(True)
                 os.kill(os.getpid(), signal.SIGINT)
+            return executed
 
     class Signalling(Failing):
         def act(self, history: History) -> Action:

@@ -19,12 +19,15 @@ controller's bounds. If the process dies, libfranka's connection drops and the a
 its own reflex (``communication_constraints_violation``).
 
 Limits: the loop clips every command into the Cartesian limits times franky's relative
-dynamics factor (:class:`~slipmpc.robot.limits.CartesianLimits`); ``send`` refuses
-(:class:`~slipmpc.robot.limits.LimitError`) a twist whose least-norm joint velocities, from the
-arm's kinematic model, followed from the measured posture through the period, the hold and
-the dead man's deceleration to rest, would break a joint speed limit or carry a joint out of
-its range (:func:`~slipmpc.robot.limits.check_joint_path`; that path also bounds a refusal's
-safe stop). The built-in TM-1 passes 0.05 rad from joint 4's limit (docs/robot.md).
+dynamics factor (:class:`~slipmpc.robot.limits.CartesianLimits`); ``send`` slows a twist the
+joints could not follow along its own direction, to 95 % of the joint speed limits in the
+postures of this period and the hold (:func:`~slipmpc.robot.limits.joint_speed_scale`, from the
+arm's kinematic model, as the MuJoCo backend slows it in the simulated world), and refuses
+(:class:`~slipmpc.robot.limits.LimitError`) a twist whose least-norm joint velocities,
+followed from the measured posture through the period, the hold and the dead man's
+deceleration to rest, would still break a joint speed limit or carry a joint out of its range
+(:func:`~slipmpc.robot.limits.check_joint_path`; that path also bounds a refusal's safe stop).
+The built-in TM-1 passes 0.05 rad from joint 4's limit (docs/robot.md).
 franky itself keeps each motion within the robot's velocity, acceleration and jerk limits
 (Ruckig).
 
@@ -58,6 +61,7 @@ from .limits import (
     JointLimits,
     LimitError,
     check_joint_path,
+    joint_speed_scale,
     stop_ramp,
     stop_time,
 )
@@ -421,7 +425,46 @@ class FrankyBackend:
         )
         return fr.CartesianVelocityWaypointMotion([target, rest])
 
-    def check(self, twist: NDArray[np.float64]) -> None:
+    def _jacobian(self) -> Any:
+        """``q`` [7] → the end effector's zero Jacobian [6, 7] from the arm's kinematic model,
+        with the end effector as the arm is configured now."""
+        fr = self._franky
+        s = self.robot.state
+        model, frame = self.robot.model, fr.Frame.EndEffector
+        f_t_ee, ee_t_k = s.F_T_EE, s.EE_T_K
+
+        def jacobian(q: NDArray[np.float64]) -> NDArray[np.float64]:
+            return np.asarray(model.zero_jacobian(frame, q, f_t_ee, ee_t_k), dtype=np.float64)
+
+        return jacobian
+
+    def _path(self, twist: NDArray[np.float64]) -> list[NDArray[np.float64]]:
+        """What the arm follows if no other command comes: ``twist`` through this period and
+        the hold, then the dead man's deceleration to rest."""
+        assert self._bounds is not None
+        hold = math.ceil(self.config.hold)
+        return [twist] * (1 + hold) + stop_ramp(twist, self._bounds.lower, self._bounds.upper)
+
+    def slow(
+        self, twist: NDArray[np.float64], q: NDArray[np.float64] | None = None
+    ) -> NDArray[np.float64]:
+        """``twist`` [6] slowed along its own direction so that the joints follow its path
+        (:meth:`check`'s) within their speed limits (``joint_limits.margin`` of them) from the
+        posture ``q`` [7] (default: the measured one;
+        :func:`~slipmpc.robot.limits.joint_speed_scale`); the twist itself where they do."""
+        assert self._task is not None
+        if q is None:
+            q = np.asarray(self.robot.state.q, dtype=np.float64)
+        scale = joint_speed_scale(
+            q,
+            lambda s: self._path(s * twist),
+            self._task.dt,
+            self._jacobian(),
+            self.config.joint_limits,
+        )
+        return twist * scale if scale < 1.0 else twist
+
+    def check(self, twist: NDArray[np.float64], q: NDArray[np.float64] | None = None) -> None:
         """Refuse ``twist`` if the arm, from its measured posture, could only follow it by
         breaking a joint limit: the posture is followed through this period, the hold and
         the dead man's deceleration to rest (:func:`~slipmpc.robot.limits.check_joint_path`
@@ -432,23 +475,17 @@ class FrankyBackend:
             LimitError: naming the joint, when and what is allowed.
         """
         assert self._task is not None
-        assert self._bounds is not None
-        fr = self._franky
-        s = self.robot.state
-        model, frame = self.robot.model, fr.Frame.EndEffector
-        f_t_ee, ee_t_k = s.F_T_EE, s.EE_T_K
+        if q is None:
+            q = np.asarray(self.robot.state.q, dtype=np.float64)
+        path = self._path(twist)
+        check_joint_path(q, path, self._task.dt, self._jacobian(), self.config.joint_limits)
 
-        def jacobian(q: NDArray[np.float64]) -> NDArray[np.float64]:
-            return np.asarray(model.zero_jacobian(frame, q, f_t_ee, ee_t_k), dtype=np.float64)
-
-        hold = math.ceil(self.config.hold)
-        ramp = stop_ramp(twist, self._bounds.lower, self._bounds.upper)
-        path = [twist] * (1 + hold) + ramp
-        q = np.asarray(s.q, dtype=np.float64)
-        check_joint_path(q, path, self._task.dt, jacobian, self.config.joint_limits)
-
-    def send(self, twist: NDArray[np.float64], force: float | None, stopping: bool = False) -> None:
-        """Send ``twist`` [6] as this period's motion (asynchronous: returns in ~0.1 ms).
+    def send(
+        self, twist: NDArray[np.float64], force: float | None, stopping: bool = False
+    ) -> NDArray[np.float64]:
+        """Send ``twist`` [6] as this period's motion (asynchronous: returns in ~0.1 ms),
+        slowed where the joints could not follow it (:meth:`slow`; a stop ramp is sent as it
+        is); returns the twist sent.
 
         Raises:
             LimitError: a joint limit (not for a stop ramp, which only slows a motion the arm
@@ -459,7 +496,10 @@ class FrankyBackend:
             raise FrankyError("FrankyBackend.send() before start()")
         tw = np.asarray(twist, dtype=np.float64)
         if not stopping:
-            self.check(tw)
+            # One posture for both: the arm moves on while they compute.
+            q = np.asarray(self.robot.state.q, dtype=np.float64)
+            tw = self.slow(tw, q)
+            self.check(tw, q)
         if force is not None:
             if self.force_gripper is None:
                 raise LimitError(
@@ -479,6 +519,7 @@ class FrankyBackend:
         if self._probe is not None:
             self._probe.sent(t, tw)
         self._sent = tw
+        return tw
 
     def latencies(self) -> list[float]:
         """Command latencies measured so far, s."""

@@ -306,6 +306,57 @@ def check_joint_path(
     return qk
 
 
+def joint_speed_scale(
+    q: NDArray[np.float64],
+    motion: Callable[[float], Sequence[NDArray[np.float64]]],
+    dt: float,
+    jacobian: Callable[[NDArray[np.float64]], NDArray[np.float64]],
+    limits: JointLimits = JointLimits(),
+) -> float:
+    """A factor ``s`` in [0, 1] for which the twists ``motion(s)`` (one per period of ``dt``
+    s, e.g. a command slowed by ``s``, held, then ramped to rest), followed from the joint
+    positions ``q`` [7], need least-norm joint velocities within ``limits.margin`` × the speed
+    limits at every posture on the way: 1.0 where ``motion(1.0)`` fits as it is, else within
+    1 % below the largest that fits.
+
+    The postures are the slowed motion's, which covers less ground than the command's own, so
+    the factor is searched for (from the first posture's factor, by bisection: a few passes
+    along the motion as a rule), not read off the first posture. The joint ranges are not
+    considered: slowing does not keep a joint from running out of its range, only delays it.
+    """
+    q0 = np.asarray(q, dtype=np.float64)
+    allowed = limits.margin * np.asarray(limits.speed, dtype=np.float64)
+
+    def need(scale: float) -> float:
+        """The largest joint speed over its limit along ``motion(scale)`` (≤ 1: fits)."""
+        qk = q0.copy()
+        worst = 0.0
+        for tw in motion(scale):
+            qdot = joint_velocities(jacobian(qk), tw)
+            worst = max(worst, float(np.max(np.abs(qdot) / allowed)))
+            qk = qk + qdot * dt
+        return worst
+
+    over = need(1.0)
+    if over <= 1.0:
+        return 1.0
+    hi, lo = 1.0, 1.0 / over  # the speeds scale with s where the postures stay
+    for _ in range(8):  # the first posture's factor may not hold further on: go lower
+        over = need(lo)
+        if over <= 1.0:
+            break
+        hi, lo = lo, lo / over
+    else:
+        return 0.0
+    while hi - lo > 0.01 * lo:
+        mid = 0.5 * (lo + hi)
+        if need(mid) <= 1.0:
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
 def stop_ramp(
     twist: NDArray[np.float64],
     lower: NDArray[np.float64] | list[float] | tuple[float, ...],
@@ -370,6 +421,7 @@ __all__ = [
     "check_joint_motion",
     "check_joint_path",
     "clip_command",
+    "joint_speed_scale",
     "joint_velocities",
     "saturate",
     "stop_ramp",

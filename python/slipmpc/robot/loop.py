@@ -218,9 +218,13 @@ class Sink(Protocol):
     grippers: tuple[str, ...]
     limits: CartesianLimits
 
-    def send(self, twist: NDArray[np.float64], force: float | None, stopping: bool = False) -> None:
+    def send(
+        self, twist: NDArray[np.float64], force: float | None, stopping: bool = False
+    ) -> NDArray[np.float64]:
         """Command ``twist`` [6] (reached at the end of this period) and, when not None, the grip
         force ``force`` (N per finger); ``stopping``: a safe stop's ramp (no new motion).
+        Returns the twist commanded: ``twist``, or ``twist`` slowed along its own direction
+        where the arm's joints could not follow it.
 
         Raises:
             LimitError: the arm cannot follow the twist within its joint limits (refused).
@@ -350,7 +354,9 @@ class LoopResult:
             ``tactile`` [T, 2, 48] the frames the controller saw (N), ``rotation_deg`` [T]
             (NaN where not measured), ``grip_force`` [T], ``grip_command`` [T] (NaN: none),
             ``slip_now`` [T], ``detected``, ``optimised``, ``feasible``, ``accepted``,
-            ``saturated``, ``clipped`` [T] bool, ``rov``, ``elapsed_ms`` (the controller's own),
+            ``saturated`` (a speed scaled into the Cartesian limits, or the command slowed
+            where the joints could not follow it), ``clipped`` [T] bool, ``rov``,
+            ``elapsed_ms`` (the controller's own),
             ``controller_ms``, ``send_ms``, ``step_ms`` [T]; ``wake``, ``deadline``, ``sent`` [T] s
             (loop clock: woke, was due, sent).
         timing: the :class:`TimingStats`.
@@ -582,9 +588,11 @@ class RobotLoop:
                             f"step {t} took {(t1 - wake) * 1e3:.1f} ms to decide, more than its "
                             f"{timeout * 1e3:.0f} ms budget; its command was not sent"
                         )
-                    b.send(clip.twist, action.force)
+                    executed = np.asarray(b.send(clip.twist, action.force), dtype=np.float64)
                     t2 = self.clock()
-                    sent, accel = clip.twist, clip.acceleration
+                    slowed = not np.array_equal(executed, clip.twist)
+                    accel = (executed - sent) / dt if slowed else clip.acceleration
+                    sent = executed
                     info = action.info
                     p_now = info.slip_now
                     if self.monitor is not None and np.isnan(p_now):
@@ -596,8 +604,8 @@ class RobotLoop:
                     rows["reference"].append(ref_now)
                     rows["plan"].append(reference[t] if t < len(reference) else np.zeros(6))
                     rows["raw_command"].append(np.asarray(action.twist, dtype=np.float64))
-                    rows["command"].append(clip.twist)
-                    rows["saturated"].append(clip.saturated)
+                    rows["command"].append(executed)
+                    rows["saturated"].append(clip.saturated or slowed)
                     rows["clipped"].append(clip.clipped)
                     rows["grip_command"].append(np.nan if action.force is None else action.force)
                     rows["slip_now"].append(p_now)

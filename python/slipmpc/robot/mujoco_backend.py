@@ -72,14 +72,18 @@ class MujocoBackend:
             raise RuntimeError("MujocoBackend.read() before start()")
         return self._obs
 
-    def send(self, twist: NDArray[np.float64], force: float | None, stopping: bool = False) -> None:
-        """Execute one control period (``SlipEnv.step``). A stop ramp after the world aborted
-        the motion has nothing to move: it is skipped."""
+    def send(
+        self, twist: NDArray[np.float64], force: float | None, stopping: bool = False
+    ) -> NDArray[np.float64]:
+        """Execute one control period (``SlipEnv.step``) with ``twist`` slowed along its
+        direction where the joints cannot follow it, as the runner does; returns the twist
+        executed. A stop ramp after the world aborted the motion has nothing to move: it is
+        skipped (and the twist returned as given)."""
         if stopping and self._obs is not None and self._obs.fault:
-            return
-        # slowed along its direction where the joints cannot follow it, as the runner does
+            return twist
         twist, _ = self.env.slow_to_joint_limits(twist)
         self._obs = self.env.step(twist, force)
+        return twist
 
     def latencies(self) -> list[float]:
         """None measured: a command takes effect over its own period, by construction."""
