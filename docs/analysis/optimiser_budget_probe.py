@@ -18,7 +18,10 @@ difference is taken as real when neither interval holds 0.
     python docs/analysis/optimiser_budget_probe.py --repeats 6 --row "paper int8, 20 × 2" \
         --out docs/results/tuning/budget_probe_r6.json       # a few rows, tighter intervals
     python docs/analysis/optimiser_budget_probe.py --reanalyse docs/results/tuning/*.json
-        # recompute the intervals of written files from their per-trial RTS
+        # recompute the intervals (and the figure) of written files from their per-trial values
+
+Beside the JSON it draws ``<out>.png``: each row's MOR against its optimised steps' median
+time, marked by its RTS.
 """
 
 from __future__ import annotations
@@ -26,6 +29,8 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -99,6 +104,50 @@ PAIRED = ("rts", "mor_deg")
 """Metrics whose paired differences to the default row are written."""
 
 
+def plot(out: dict[str, Any], path: str) -> None:
+    """MOR against the optimised steps' median time, one point per row, labelled with its
+    RTS; open loop as a line."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(9.0, 4.5))
+    rows = {k: v for k, v in out.items() if isinstance(v, dict) and "rts" in v}
+    timed = [k for k in rows if "optimised_step_ms_p50" in rows[k]]
+    markers = "os^vD<>pPX*h"
+    for i, tag in enumerate(sorted(timed, key=lambda k: rows[k]["optimised_step_ms_p50"])):
+        row = rows[tag]
+        colour = "C0" if "int8" in tag else ("C1" if "small" in tag else "C3")
+        name = tag.replace("paper ", "paper-size ").replace(" (default)", ", the default")
+        ax.plot(
+            row["optimised_step_ms_p50"],
+            row["mor_deg"],
+            markers[i % len(markers)],
+            color=colour,
+            ms=7,
+            label=f"{name}: RTS {row['rts']:.2f}",
+        )
+    for tag, row in rows.items():
+        if tag not in timed:
+            ax.axhline(
+                row["mor_deg"], color="0.6", ls="--", lw=1, label=f"{tag}: RTS {row['rts']:.2f}"
+            )
+    ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=7, frameon=False)
+    ax.axvline(10.0, color="0.8", lw=1)
+    ax.set_xlabel("optimised step, median (ms, closed loop)")
+    ax.set_ylabel("MOR (°), mean over the trials")
+    ax.set_title(
+        "Proactive controller's budget (samples × iterations), rollout precision and model "
+        "size, on the tuning's conditions",
+        fontsize=8,
+    )
+    ax.set_xlim(left=0.0)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def reanalyse(path: str) -> None:
     """Recompute the intervals of a written file from its rows' per-trial values."""
     with open(path) as f:
@@ -119,6 +168,7 @@ def reanalyse(path: str) -> None:
                     f"{row[f'{metric}_diff_ci95_hi_conditions']:+.2f}]"
                 )
     write_json(path, out)
+    plot(out, str(Path(path).with_suffix(".png")))
 
 
 def main() -> None:
@@ -210,6 +260,7 @@ def main() -> None:
             + " ".join(f"{k} {v:.2f}" for k, v in row.items() if not isinstance(v, list))
         )
     write_json(args.out, out)
+    plot(out, str(Path(args.out).with_suffix(".png")))
 
 
 if __name__ == "__main__":
