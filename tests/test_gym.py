@@ -204,7 +204,8 @@ def test_the_projects_controllers_act_on_the_episodes_history() -> None:
     assert terminated
     assert not info["dropped"]
     assert info["distance_m"] < 0.01
-    assert pro.clock.phase > 0.0  # type: ignore[attr-defined]
+    # by its own clock, the whole plan was executed
+    assert pro.clock.phase >= env.history.path.motion_steps  # type: ignore[attr-defined]
 
 
 def test_render_draws_the_grasp() -> None:

@@ -27,6 +27,7 @@ from slipmpc.control.interface import Action, History
 from slipmpc.eval.runner import TrialSpec
 from slipmpc.robot import JointLimits, LoopResult, RobotLoop, Task
 from slipmpc.robot import franky_sim as fsim
+from slipmpc.robot.limits import clip_command
 from slipmpc.robot.trials import trial_task
 
 pytestmark = pytest.mark.skipif(
@@ -165,8 +166,8 @@ def test_a_command_beyond_a_joint_speed_limit_is_slowed_and_the_trial_completes(
 ) -> None:
     """With joint 1's speed limit narrowed (in software) below what TM-1 asks of it, the
     backend slows the commands along their own direction instead of refusing them: the
-    trial reaches the goal, the slowed steps are flagged, and what was sent kept joint 1
-    within the narrowed limit by the arm's own model."""
+    trial reaches the goal and the slowed steps are flagged (the Cartesian speed limits are
+    far from this motion, so every flagged step is a joint's)."""
     speed = (0.4, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61)
     limits = JointLimits(speed=speed)
     backend = _backend(server, recording, joint_limits=limits)
@@ -180,13 +181,20 @@ def test_a_command_beyond_a_joint_speed_limit_is_slowed_and_the_trial_completes(
     assert res.stop.reason == "completed", res.stop.message
     slowed = res.series["saturated"]
     assert slowed.any()
-    sent = res.series["command"][slowed]
-    raw = res.series["raw_command"][slowed]
-    # slowed along the command's own direction (within a degree: the loop's acceleration and
-    # jerk limits shape each change from the last, slowed command)
-    dots = np.sum(sent * raw, axis=1) / (np.linalg.norm(sent, axis=1) * np.linalg.norm(raw, axis=1))
-    assert np.all(dots > np.cos(np.radians(1.0))), dots
-    assert np.all(np.linalg.norm(sent, axis=1) < np.linalg.norm(raw, axis=1))
+    # Each sent twist is the loop's clip of the controller's (from the last twist sent), and
+    # where flagged that clip slowed along its own direction.
+    sent, raw = res.series["command"], res.series["raw_command"]
+    limits_cartesian = backend.limits  # type: ignore[attr-defined]
+    last, accel = np.zeros(6), np.zeros(6)
+    for t in range(res.steps):
+        clipped = clip_command(raw[t], last, accel, task.dt, limits_cartesian).twist
+        if slowed[t]:
+            scale = float(np.linalg.norm(sent[t]) / np.linalg.norm(clipped))
+            assert 0.0 < scale < 1.0
+            np.testing.assert_allclose(sent[t], scale * clipped, atol=1e-9)
+        else:
+            np.testing.assert_array_equal(sent[t], clipped)
+        accel, last = (sent[t] - last) / task.dt, sent[t]
     assert np.linalg.norm(res.series["hand_pos"][-1] - np.asarray(SPEC.goal)) < 0.01
 
 

@@ -300,6 +300,31 @@ def test_a_step_over_its_budget_is_not_sent(env: SlipEnv) -> None:
     _check_ramp(res)
 
 
+def test_a_sink_says_what_it_sent_and_an_older_sink_is_taken_at_its_word(env: SlipEnv) -> None:
+    spec = TrialSpec("Domino", "TM-1", "trapezoid", **SHORT)  # type: ignore[arg-type]
+
+    class Older(MujocoBackend):  # written before send returned the twist it sent
+        def send(  # type: ignore[override]
+            self, twist: np.ndarray, force: float | None, stopping: bool = False
+        ) -> None:
+            super().send(twist, force, stopping)
+
+    class Broken(MujocoBackend):
+        def send(
+            self, twist: np.ndarray, force: float | None, stopping: bool = False
+        ) -> np.ndarray:
+            super().send(twist, force, stopping)
+            return np.full(6, np.nan)
+
+    res = RobotLoop(Older(spec, env)).run(OpenLoopController(), trial_task(spec))
+    assert res.stop.reason == "completed", res.stop.message
+    np.testing.assert_array_equal(res.series["command"], res.series["raw_command"])
+    res = RobotLoop(Broken(spec, env)).run(OpenLoopController(), trial_task(spec))
+    assert res.stop.reason == "error"
+    assert "must return the twist it sent" in res.stop.message
+    assert res.steps == 0
+
+
 def test_the_controllers_bounds_set_the_ramp(env: SlipEnv) -> None:
     spec = TrialSpec("Domino", "TM-1", "trapezoid")
     bounds = StopBounds((-0.01,) * 6, (0.01,) * 6)

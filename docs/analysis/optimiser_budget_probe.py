@@ -17,7 +17,7 @@ difference is taken as real when neither interval holds 0.
     python docs/analysis/optimiser_budget_probe.py --out docs/results/tuning/budget_probe.json
     python docs/analysis/optimiser_budget_probe.py --repeats 6 --row "paper int8, 20 × 2" \
         --out docs/results/tuning/budget_probe_r6.json       # a few rows, tighter intervals
-    python docs/analysis/optimiser_budget_probe.py --reanalyse docs/results/tuning/*.json
+    python docs/analysis/optimiser_budget_probe.py --reanalyse docs/results/tuning/budget_probe.json
         # recompute the intervals (and the figure) of written files from their per-trial values
 
 Beside the JSON it draws ``<out>.png``: each row's MOR against its optimised steps' median

@@ -3,7 +3,7 @@ measured twist) through any controller to a sink (the twist, the grip force), wi
 statistics and a safe stop. See docs/robot.md.
 
 * :mod:`.loop` — :class:`RobotLoop`, :class:`Task`, the :class:`Backend` protocol, results;
-* :mod:`.limits` — the Panda's limits: clip (Cartesian) or refuse (joints);
+* :mod:`.limits` — the Panda's limits: clip (Cartesian), slow or refuse (joints);
 * :mod:`.timing` — the pacer and the timing statistics;
 * :mod:`.tactile` — tactile sources: HDF5 replay, the XELA uSkin mapping and adapter;
 * :mod:`.franky_backend` — a Franka through franky (``pip install 'slipmpc[franky]'``);

@@ -21,7 +21,8 @@ its own reflex (``communication_constraints_violation``).
 Limits: the loop clips every command into the Cartesian limits times franky's relative
 dynamics factor (:class:`~slipmpc.robot.limits.CartesianLimits`); ``send`` slows a twist the
 joints could not follow along its own direction, to 95 % of the joint speed limits in the
-postures of this period and the hold (:func:`~slipmpc.robot.limits.joint_speed_scale`, from the
+postures of this period, the hold and the deceleration to rest
+(:func:`~slipmpc.robot.limits.joint_speed_scale`, from the
 arm's kinematic model, as the MuJoCo backend slows it in the simulated world), and refuses
 (:class:`~slipmpc.robot.limits.LimitError`) a twist whose least-norm joint velocities,
 followed from the measured posture through the period, the hold and the dead man's
@@ -425,11 +426,11 @@ class FrankyBackend:
         )
         return fr.CartesianVelocityWaypointMotion([target, rest])
 
-    def _jacobian(self) -> Any:
+    def _jacobian(self, state: Any) -> Any:
         """``q`` [7] → the end effector's zero Jacobian [6, 7] from the arm's kinematic model,
-        with the end effector as the arm is configured now."""
+        with the end effector as configured in the robot ``state``."""
         fr = self._franky
-        s = self.robot.state
+        s = state
         model, frame = self.robot.model, fr.Frame.EndEffector
         f_t_ee, ee_t_k = s.F_T_EE, s.EE_T_K
 
@@ -445,47 +446,49 @@ class FrankyBackend:
         hold = math.ceil(self.config.hold)
         return [twist] * (1 + hold) + stop_ramp(twist, self._bounds.lower, self._bounds.upper)
 
-    def slow(
-        self, twist: NDArray[np.float64], q: NDArray[np.float64] | None = None
-    ) -> NDArray[np.float64]:
+    def slow(self, twist: NDArray[np.float64], state: Any = None) -> NDArray[np.float64]:
         """``twist`` [6] slowed along its own direction so that the joints follow its path
         (:meth:`check`'s) within their speed limits (``joint_limits.margin`` of them) from the
-        posture ``q`` [7] (default: the measured one;
-        :func:`~slipmpc.robot.limits.joint_speed_scale`); the twist itself where they do."""
+        posture of the robot ``state`` (default: the current one;
+        :func:`~slipmpc.robot.limits.joint_speed_scale`); the twist itself where they do.
+
+        Raises:
+            LimitError: no slowing fits (the arm at a singularity).
+        """
         assert self._task is not None
-        if q is None:
-            q = np.asarray(self.robot.state.q, dtype=np.float64)
+        s = self.robot.state if state is None else state
         scale = joint_speed_scale(
-            q,
-            lambda s: self._path(s * twist),
+            np.asarray(s.q, dtype=np.float64),
+            lambda k: self._path(k * twist),
             self._task.dt,
-            self._jacobian(),
+            self._jacobian(s),
             self.config.joint_limits,
         )
         return twist * scale if scale < 1.0 else twist
 
-    def check(self, twist: NDArray[np.float64], q: NDArray[np.float64] | None = None) -> None:
-        """Refuse ``twist`` if the arm, from its measured posture, could only follow it by
-        breaking a joint limit: the posture is followed through this period, the hold and
-        the dead man's deceleration to rest (:func:`~slipmpc.robot.limits.check_joint_path`
-        with the arm's own kinematic model), which also bounds a refusal's safe stop (one
-        period at this twist, then the ramp).
+    def check(self, twist: NDArray[np.float64], state: Any = None) -> None:
+        """Refuse ``twist`` if the arm, from the posture of the robot ``state`` (default: the
+        current one), could only follow it by breaking a joint limit: the posture is followed
+        through this period, the hold and the dead man's deceleration to rest
+        (:func:`~slipmpc.robot.limits.check_joint_path` with the arm's own kinematic model),
+        which also bounds a refusal's safe stop (one period at this twist, then the ramp).
 
         Raises:
             LimitError: naming the joint, when and what is allowed.
         """
         assert self._task is not None
-        if q is None:
-            q = np.asarray(self.robot.state.q, dtype=np.float64)
+        s = self.robot.state if state is None else state
+        q = np.asarray(s.q, dtype=np.float64)
         path = self._path(twist)
-        check_joint_path(q, path, self._task.dt, self._jacobian(), self.config.joint_limits)
+        check_joint_path(q, path, self._task.dt, self._jacobian(s), self.config.joint_limits)
 
     def send(
         self, twist: NDArray[np.float64], force: float | None, stopping: bool = False
     ) -> NDArray[np.float64]:
-        """Send ``twist`` [6] as this period's motion (asynchronous: returns in ~0.1 ms),
-        slowed where the joints could not follow it (:meth:`slow`; a stop ramp is sent as it
-        is); returns the twist sent.
+        """Send ``twist`` [6] as this period's motion, slowed where the joints could not follow
+        it (:meth:`slow`; a stop ramp is sent as it is); returns the twist sent. franky's own
+        call is asynchronous (~0.1 ms); the joint checks take 2–3 ms, ~7 ms when slowing
+        (franky-sim).
 
         Raises:
             LimitError: a joint limit (not for a stop ramp, which only slows a motion the arm
@@ -496,10 +499,9 @@ class FrankyBackend:
             raise FrankyError("FrankyBackend.send() before start()")
         tw = np.asarray(twist, dtype=np.float64)
         if not stopping:
-            # One posture for both: the arm moves on while they compute.
-            q = np.asarray(self.robot.state.q, dtype=np.float64)
-            tw = self.slow(tw, q)
-            self.check(tw, q)
+            state = self.robot.state  # one posture for both: the arm moves on meanwhile
+            tw = self.slow(tw, state)
+            self.check(tw, state)
         if force is not None:
             if self.force_gripper is None:
                 raise LimitError(

@@ -1,4 +1,4 @@
-"""The Panda's published limits, and what the robot loop does at them: clip or refuse.
+"""The Panda's published limits, and what the robot loop does at them: clip, slow or refuse.
 
 Twists are ``[v_x, v_y, v_z, ω_x, ω_y, ω_z]`` (m/s, rad/s, base frame); a command is the
 twist to reach at the end of the control period, ramped from the previous one (the semantics of
@@ -12,10 +12,12 @@ the MuJoCo world and of :class:`~slipmpc.robot.franky_backend.FrankyBackend`).
   twist is moved towards the previous command until both are within ``margin`` × the limits.
   The controllers' own bounds are far inside these (±0.05 m/s per 50 ms step = 1 m/s²), so this
   only ever acts on a malfunctioning controller.
-* **Joint speed and range** (the real arm only: it needs the arm's Jacobian) are never
-  clipped: a twist the arm could only follow by breaking them is refused with
-  :class:`LimitError`, which makes the loop stop safely. Scaling a joint velocity would bend
-  the path without the controller knowing.
+* **Joint speed and range** (judged on the arm's kinematic model) are never clipped joint by
+  joint, which would bend the path without the controller knowing. A twist the joints could
+  not follow fast enough is slowed along its own direction (:func:`joint_speed_scale`; the
+  backend sends it, the loop records it and flags the step); one the arm could only follow
+  by breaking a limit even so (a joint running out of its range) is refused with
+  :class:`LimitError`, which makes the loop stop safely.
 
 The numbers are Franka's published limits for the Panda (libfranka's ``Robot and interface
 specifications``), the same the MuJoCo world enforces (:mod:`slipmpc.contract`).
@@ -313,44 +315,52 @@ def joint_speed_scale(
     jacobian: Callable[[NDArray[np.float64]], NDArray[np.float64]],
     limits: JointLimits = JointLimits(),
 ) -> float:
-    """A factor ``s`` in [0, 1] for which the twists ``motion(s)`` (one per period of ``dt``
+    """A factor ``s`` in (0, 1] for which the twists ``motion(s)`` (one per period of ``dt``
     s, e.g. a command slowed by ``s``, held, then ramped to rest), followed from the joint
     positions ``q`` [7], need least-norm joint velocities within ``limits.margin`` × the speed
     limits at every posture on the way: 1.0 where ``motion(1.0)`` fits as it is, else within
     1 % below the largest that fits.
 
     The postures are the slowed motion's, which covers less ground than the command's own, so
-    the factor is searched for (from the first posture's factor, by bisection: a few passes
-    along the motion as a rule), not read off the first posture. The joint ranges are not
-    considered: slowing does not keep a joint from running out of its range, only delays it.
+    the factor is searched for: first the one the unslowed motion's worst joint asks for, then
+    (where the slowed motion's postures ask for less or more) by bisection. The joint ranges are
+    not considered: slowing does not keep a joint from running out of its range, only delays
+    it.
+
+    Raises:
+        LimitError: no factor down to 10⁻³ fits (the arm at a singularity).
     """
     q0 = np.asarray(q, dtype=np.float64)
     allowed = limits.margin * np.asarray(limits.speed, dtype=np.float64)
 
-    def need(scale: float) -> float:
-        """The largest joint speed over its limit along ``motion(scale)`` (≤ 1: fits)."""
+    def over(scale: float, stop_at: float = math.inf) -> float:
+        """The largest joint speed over its allowed speed along ``motion(scale)`` (≤ 1: it
+        fits); the walk ends once it passes ``stop_at``."""
         qk = q0.copy()
         worst = 0.0
         for tw in motion(scale):
             qdot = joint_velocities(jacobian(qk), tw)
             worst = max(worst, float(np.max(np.abs(qdot) / allowed)))
+            if worst > stop_at:
+                break
             qk = qk + qdot * dt
         return worst
 
-    over = need(1.0)
-    if over <= 1.0:
+    ratio = over(1.0)
+    if ratio <= 1.0:
         return 1.0
-    hi, lo = 1.0, 1.0 / over  # the speeds scale with s where the postures stay
-    for _ in range(8):  # the first posture's factor may not hold further on: go lower
-        over = need(lo)
-        if over <= 1.0:
-            break
-        hi, lo = lo, lo / over
-    else:
-        return 0.0
+    hi, lo = 1.0, 1.0 / ratio  # the speeds scale with s where the postures stay
+    while (ratio := over(lo)) > 1.0:  # the slowed motion's postures may ask for more
+        if lo < 1e-3:
+            raise LimitError(
+                f"refused: no slowing of the twist {np.round(motion(1.0)[0], 4).tolist()} "
+                f"keeps the joints within their speed limits at q = {np.round(q0, 3).tolist()}"
+            )
+        hi, lo = lo, lo / ratio
+    # lo fits; most often a factor just above it does not, which ends the search at once
     while hi - lo > 0.01 * lo:
-        mid = 0.5 * (lo + hi)
-        if need(mid) <= 1.0:
+        mid = min(0.5 * (lo + hi), 1.01 * lo)
+        if over(mid, stop_at=1.0) <= 1.0:
             lo = mid
         else:
             hi = mid

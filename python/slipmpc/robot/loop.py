@@ -480,6 +480,20 @@ def _arrays(rows: dict[str, list[Any]]) -> dict[str, NDArray[Any]]:
     return out
 
 
+def _sent_twist(returned: object, commanded: NDArray[np.float64]) -> NDArray[np.float64]:
+    """What a sink's ``send`` says it sent: ``commanded`` where it returns None (a sink written
+    before ``send`` returned the twist), else its [6] finite twist."""
+    if returned is None:
+        return commanded
+    tw = np.asarray(returned, dtype=np.float64)
+    if tw.shape != (6,) or not np.all(np.isfinite(tw)):
+        raise ValueError(
+            f"a sink's send() must return the twist it sent (6 finite numbers, or None for "
+            f"the one commanded), got {returned!r}"
+        )
+    return tw
+
+
 def _reason(exc: BaseException) -> str:
     if isinstance(exc, KeyboardInterrupt):
         # a subclass is another signal made to stop the program like Ctrl-C: StopSignal, or
@@ -588,10 +602,13 @@ class RobotLoop:
                             f"step {t} took {(t1 - wake) * 1e3:.1f} ms to decide, more than its "
                             f"{timeout * 1e3:.0f} ms budget; its command was not sent"
                         )
-                    executed = np.asarray(b.send(clip.twist, action.force), dtype=np.float64)
+                    executed = _sent_twist(b.send(clip.twist, action.force), clip.twist)
                     t2 = self.clock()
                     slowed = not np.array_equal(executed, clip.twist)
-                    accel = (executed - sent) / dt if slowed else clip.acceleration
+                    # A backend's slowing is a change the Cartesian clip did not judge: the
+                    # joint limits come first (franky's motion generator keeps the arm's own
+                    # acceleration limits; slowing by a few per cent is far inside them).
+                    accel = (executed - sent) / dt
                     sent = executed
                     info = action.info
                     p_now = info.slip_now
@@ -684,8 +701,7 @@ class RobotLoop:
                 for v in ramp:
                     if b.paced:
                         pacer.wait()
-                    b.send(v, None, stopping=True)
-                    sent.append(v)
+                    sent.append(_sent_twist(b.send(v, None, stopping=True), v))
                     try:
                         measured.append(np.asarray(b.read().twist, dtype=np.float64))
                     except Exception:  # a source that failed must not stop the ramp
