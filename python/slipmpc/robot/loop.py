@@ -605,9 +605,9 @@ class RobotLoop:
                     executed = _sent_twist(b.send(clip.twist, action.force), clip.twist)
                     t2 = self.clock()
                     slowed = not np.array_equal(executed, clip.twist)
-                    # A backend's slowing is a change the Cartesian clip did not judge: the
-                    # joint limits come first (franky's motion generator keeps the arm's own
-                    # acceleration limits; slowing by a few per cent is far inside them).
+                    # A backend's slowing is a change the Cartesian clip did not judge: it is
+                    # there for the joints (franky's motion generator still keeps the arm's
+                    # acceleration and jerk limits), and the next clip starts from it.
                     accel = (executed - sent) / dt
                     sent = executed
                     info = action.info
