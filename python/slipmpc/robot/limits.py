@@ -323,7 +323,8 @@ def joint_speed_scale(
 
     The postures are the slowed motion's, which covers less ground than the command's own, so
     the factor is searched for: first the one the unslowed motion's worst joint asks for, then
-    (where the slowed motion's postures ask for less or more) by bisection. The joint ranges are
+    (where the slowed motion's postures ask for more or less) by bisection, a few passes along
+    the motion in all. The joint ranges are
     not considered: slowing does not keep a joint from running out of its range, only delays
     it.
 
@@ -356,10 +357,13 @@ def joint_speed_scale(
                 f"refused: no slowing of the twist {np.round(motion(1.0)[0], 4).tolist()} "
                 f"keeps the joints within their speed limits at q = {np.round(q0, 3).tolist()}"
             )
-        hi, lo = lo, lo / ratio
-    # lo fits; most often a factor just above it does not, which ends the search at once
+        hi, lo = lo, lo / max(ratio * ratio, 1.02)  # past it: the bisection comes back up
+    # lo fits. Where the postures change little a factor 1 % above it does not, which ends the
+    # search at once; else bisect.
+    first = True
     while hi - lo > 0.01 * lo:
-        mid = min(0.5 * (lo + hi), 1.01 * lo)
+        mid = min(1.01 * lo, hi) if first else 0.5 * (lo + hi)
+        first = False
         if over(mid, stop_at=1.0) <= 1.0:
             lo = mid
         else:
