@@ -487,7 +487,7 @@ class FrankyBackend:
     ) -> NDArray[np.float64]:
         """Send ``twist`` [6] as this period's motion, slowed where the joints could not follow
         it (:meth:`slow`; a stop ramp is sent as it is); returns the twist sent. franky's own
-        call is asynchronous (~0.1 ms); the joint checks take 2–3 ms, ~7 ms when slowing
+        call is asynchronous (~0.1 ms); the joint check takes ~2 ms, ~8 ms when it slows
         (franky-sim).
 
         Raises:
@@ -499,9 +499,15 @@ class FrankyBackend:
             raise FrankyError("FrankyBackend.send() before start()")
         tw = np.asarray(twist, dtype=np.float64)
         if not stopping:
-            state = self.robot.state  # one posture for both: the arm moves on meanwhile
-            tw = self.slow(tw, state)
-            self.check(tw, state)
+            state = self.robot.state  # one posture for all: the arm moves on meanwhile
+            try:
+                self.check(tw, state)  # most commands fit: one walk along the path
+            except LimitError:
+                slowed = self.slow(tw, state)
+                if slowed is tw:  # not a speed the joints lack (a range): refused as it is
+                    raise
+                self.check(slowed, state)
+                tw = slowed
         if force is not None:
             if self.force_gripper is None:
                 raise LimitError(
