@@ -343,8 +343,10 @@ def main() -> int:
     models = mf.models_dir_or_default(args.models)
     given = {"threshold": args.threshold, "samples": args.samples, "elites": args.elites}
     overrides = {k: v for k, v in given.items() if v is not None}
+    # The single classifier, whose graphs the peers call (the ensemble, the controller's
+    # default where shipped, has no peer here).
     ctl = slipmpc.ProactiveController.from_pretrained(
-        models, variant=args.variant, precision=args.precision, **overrides
+        models, variant=args.variant, precision=args.precision, ensemble=False, **overrides
     )
     cfg = ctl.config.to_dict()
 

@@ -77,18 +77,8 @@ fn controller(
     TrajectoryController::new(model, &GaussianBasis::default(), config).ok()
 }
 
-fn step(c: &mut Criterion) {
-    let (Some(dir), Some(_)) = (models_dir(), ort_library()) else {
-        eprintln!(
-            "controller bench: no models or ONNX Runtime library; run `make bench` (exports \
-             models into target/bench-models) or set SLIPMPC_BENCH_MODELS / SLIPMPC_ORT_LIBRARY"
-        );
-        return;
-    };
-    eprintln!("controller bench: models from {}", dir.display());
-    let (tactile, robot, reference, observed) = inputs();
-    let mut group = c.benchmark_group("step");
-    group.sample_size(30);
+/// The fast path, the default full optimisation, the paper's budget and a two-iteration one.
+fn budgets() -> [OptimiserConfig; 4] {
     // Threshold 1.0: nothing is predicted to slip, the reference runs (fast path).
     // Threshold 1e-6: every plan is predicted to slip, so every iteration runs.
     let defaults = OptimiserConfig::default();
@@ -101,7 +91,7 @@ fn step(c: &mut Criterion) {
         ..defaults.clone()
     };
     // The paper's budget (64 samples, 8 elites) beside the default (40 × 3), and a budget whose
-    // optimised steps take ≤ 10 ms on an AVX2 core but which slips more in closed loop
+    // optimised steps take ≤ 10 ms on an AVX2 core but which turns the objects more in closed loop
     // (docs/performance.md#closed-loop-budget).
     let full_64 = OptimiserConfig {
         samples: 64,
@@ -114,13 +104,31 @@ fn step(c: &mut Criterion) {
         elites: 4,
         ..full.clone()
     };
-    // Paper-size models (hidden 200) with the fp32 and the int8 rollout graph, and the small
-    // variant (hidden 64), where they are shipped.
+    [fast, full, full_64, full_24x2]
+}
+
+fn step(c: &mut Criterion) {
+    let (Some(dir), Some(_)) = (models_dir(), ort_library()) else {
+        eprintln!(
+            "controller bench: no models or ONNX Runtime library; run `make bench` (exports \
+             models into target/bench-models) or set SLIPMPC_BENCH_MODELS / SLIPMPC_ORT_LIBRARY"
+        );
+        return;
+    };
+    eprintln!("controller bench: models from {}", dir.display());
+    let (tactile, robot, reference, observed) = inputs();
+    let mut group = c.benchmark_group("step");
+    group.sample_size(30);
+    let [fast, full, full_64, full_24x2] = budgets();
+    // Paper-size models (hidden 200) with the fp32 and the int8 rollout graph, the int8 graph of
+    // the slip ensemble (the default controller's: plans scored by the bound mean + κ·std), and
+    // the small variant (hidden 64), where they are shipped.
     let cases = [
         (
             "paper",
             "",
             "",
+            "actp_rollout_slip",
             vec![
                 ("fast_path", &fast),
                 ("full", &full),
@@ -131,6 +139,7 @@ fn step(c: &mut Criterion) {
             "paper_int8",
             "",
             "_int8",
+            "actp_rollout_slip",
             vec![
                 ("fast_path", &fast),
                 ("full", &full),
@@ -139,14 +148,26 @@ fn step(c: &mut Criterion) {
             ],
         ),
         (
+            "paper_int8_ensemble",
+            "",
+            "_int8",
+            "actp_rollout_slip_ensemble",
+            vec![
+                ("fast_path", &fast),
+                ("full", &full),
+                ("full_24x2", &full_24x2),
+            ],
+        ),
+        (
             "small",
             "_small",
             "",
+            "actp_rollout_slip",
             vec![("fast_path", &fast), ("full", &full)],
         ),
     ];
-    for (variant, suffix, precision, configs) in cases {
-        let rollout = format!("actp_rollout_slip{suffix}{precision}.onnx");
+    for (variant, suffix, precision, graph, configs) in cases {
+        let rollout = format!("{graph}{suffix}{precision}.onnx");
         if !dir.join(format!("actp_encode{suffix}.onnx")).is_file() || !dir.join(&rollout).is_file()
         {
             continue;

@@ -299,7 +299,16 @@ def test_int8_precision_runs_on_shipped_models_and_its_absence_is_a_clear_error(
     assert main([*argv, "--precision", "int8", "--json", str(out)]) == 0  # shipped models
     data = json.loads(out.read_text())
     assert data["rts"] >= 0
+    # The shipped models' default scores plans with the slip ensemble's int8 graph.
+    assert data["config"]["models"][-1].endswith("actp_rollout_slip_ensemble_int8.onnx")
+    assert main([*argv, "--precision", "int8", "--no-ensemble", "--json", str(out)]) == 0
+    data = json.loads(out.read_text())
     assert data["config"]["models"][-1].endswith("actp_rollout_slip_int8.onnx")
+    assert (
+        main(["run", "--controller", "grip-force", "--object", "Domino", "--no-ensemble", *SHORT])
+        != 0
+    )
+    assert "--no-ensemble is for the proactive controller" in capsys.readouterr().err
 
 
 def test_delegated_commands_report_bad_input_without_a_traceback(

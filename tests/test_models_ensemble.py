@@ -19,7 +19,6 @@ from slipmpc import InputError, ModelFileError, ShapeError  # noqa: E402
 from slipmpc import model_files as mf  # noqa: E402
 from slipmpc.cli import main as cli_main  # noqa: E402
 from slipmpc.models.actp import ACTP  # noqa: E402
-from slipmpc.models.cells import CellRolloutSlipEnsemble  # noqa: E402
 from slipmpc.models.checkpoint import save_model  # noqa: E402
 from slipmpc.models.classifier import SlipClassifier  # noqa: E402
 from slipmpc.models.ensemble import (  # noqa: E402
@@ -352,18 +351,6 @@ def test_import_rebuilds_the_ensemble(exported: tuple[Path, dict, dict, tuple]) 
         import_ensemble(out / mf.file_name(mf.ENSEMBLE_KIND), other)
 
 
-@pytest.mark.parametrize("state_batch", [1, 4])
-def test_cell_form_equals_module_form(state_batch: int) -> None:
-    actp, _, ens = tiny_models(seed=2)
-    feeds = {**state_feeds(actp, state_batch), "actions": random_actions(actp, 4)}
-    args = [torch.from_numpy(v) for v in feeds.values()]
-    with torch.no_grad():
-        want = RolloutSlipEnsemble(actp, ens)(*args)
-        got = CellRolloutSlipEnsemble(actp, ens)(*args)
-    for g, w in zip(got, want, strict=True):
-        torch.testing.assert_close(g, w, rtol=0, atol=2e-5)
-
-
 def test_random_ensemble_belongs_with_the_random_export(tmp_path: Path) -> None:
     export_random(tmp_path, hidden=16, seed=4)
     report = export_random_ensemble(tmp_path, hidden=16, seed=4, members=2, ensemble_hidden=8)
@@ -410,10 +397,10 @@ def test_int8_ensemble_graph_is_close_to_fp32(
     assert meta[mf.MODEL_ID_KEY] == base["model_id"]
     assert mf.slip_threshold(meta) == ENS_THRESHOLD
     ops = {n.op_type for n in onnx.load(str(path)).graph.node}
-    assert "MatMulInteger" in ops
+    assert {"DynamicQuantizeLSTM", "MatMulInteger"} <= ops
     assert "LSTM" not in ops
     report = json.loads((tmp_path / "q.json").read_text())["ensemble"]
-    assert report["cell_parity"] <= PARITY_TOL
+    assert report["float_parity"] <= PARITY_TOL
     for name in ("random_b1", "random_b64"):
         assert 0 < report[name]["members_max_abs"] < 0.1
         assert report[name]["bound_mean_abs"] < 0.02

@@ -1,4 +1,4 @@
-"""GEMM-cell rollout, ONNX → torch import and the int8 rollout graph (``slipmpc quantize``)."""
+"""ONNX → torch import and the int8 rollout graph (``slipmpc quantize``)."""
 
 from __future__ import annotations
 
@@ -23,9 +23,8 @@ from slipmpc.cli import main as cli_main  # noqa: E402
 from slipmpc.model_files import INT8_KIND, THRESHOLD_KEY, file_name, load_session  # noqa: E402
 from slipmpc.model_files import ModelFileError as ModelsFileError  # noqa: E402
 from slipmpc.models.actp import ACTP, ACTPConfig  # noqa: E402
-from slipmpc.models.cells import CellRolloutSlip, LSTMStep  # noqa: E402
 from slipmpc.models.classifier import ClassifierConfig, SlipClassifier  # noqa: E402
-from slipmpc.models.export import _RolloutSlip, export_models  # noqa: E402
+from slipmpc.models.export import export_models  # noqa: E402
 from slipmpc.models.onnx_import import import_models  # noqa: E402
 from slipmpc.models.quantize import export_int8_rollout  # noqa: E402
 from slipmpc.models.windows import Windows  # noqa: E402
@@ -40,40 +39,6 @@ def models(hidden: int = 24, clf_hidden: int = 20, residual: bool = False, seed:
     actp.set_normalisation(norm)
     clf.set_normalisation(norm)
     return actp, clf
-
-
-def rollout_inputs(actp: ACTP, state_batch: int, n: int, seed: int = 1) -> tuple:
-    g = torch.Generator().manual_seed(seed)
-    tc = torch.randn(state_batch, 10, 48, generator=g) * 3
-    rc = torch.randn(state_batch, 10, 6, generator=g) * 0.2
-    with torch.no_grad():
-        state = tuple(actp.encode(tc, rc))
-    return (*state, torch.randn(n, 10, 6, generator=g) * 0.2)
-
-
-def test_lstm_step_is_one_torch_lstm_step() -> None:
-    torch.manual_seed(0)
-    lstm = torch.nn.LSTM(7, 5, batch_first=True)
-    x, h, c = torch.randn(3, 7), torch.randn(3, 5), torch.randn(3, 5)
-    with torch.no_grad():
-        _, (h_want, c_want) = lstm(x[:, None], (h[None], c[None]))
-        h_got, c_got = LSTMStep(lstm)(x, h, c)
-    torch.testing.assert_close(h_got, h_want[0], rtol=0, atol=1e-6)
-    torch.testing.assert_close(c_got, c_want[0], rtol=0, atol=1e-6)
-    with pytest.raises(ValueError, match="single-layer"):
-        LSTMStep(torch.nn.LSTM(7, 5, num_layers=2))
-
-
-@pytest.mark.parametrize("residual", [False, True])
-@pytest.mark.parametrize("state_batch", [1, 5])
-def test_cell_rollout_equals_module_rollout(residual: bool, state_batch: int) -> None:
-    actp, clf = models(residual=residual)
-    args = rollout_inputs(actp, state_batch, 5)
-    with torch.no_grad():
-        want = _RolloutSlip(actp, clf)(*args)
-        got = CellRolloutSlip(actp, clf)(*args)
-    for g, w in zip(got, want, strict=True):
-        torch.testing.assert_close(g, w, rtol=0, atol=2e-5)
 
 
 @pytest.mark.parametrize("residual", [False, True])
@@ -137,11 +102,22 @@ def test_quantize_writes_a_contract_graph_with_its_accuracy(int8_dir: Path) -> N
     meta = sess.get_modelmeta().custom_metadata_map
     assert meta["precision"] == "int8"
     assert meta[THRESHOLD_KEY] == "0.5"
-    ops = {n.op_type for n in onnx.load(str(path)).graph.node}
-    assert "MatMulInteger" in ops
+    graph = onnx.load(str(path)).graph
+    ops = {n.op_type for n in graph.node}
+    assert {"DynamicQuantizeLSTM", "MatMulInteger"} <= ops
     assert "LSTM" not in ops
+
+    # The unrolled steps' quantised weights are tied again, the float ones dropped: the int8
+    # graph stores less than the float one, not one copy per step.
+    def stored(g: onnx.GraphProto) -> int:
+        return sum(onnx.numpy_helper.to_array(t).nbytes for t in g.initializer)
+
+    float_graph = onnx.load(str(int8_dir / "actp_rollout_slip.onnx")).graph
+    assert stored(graph) < stored(float_graph) / 2
+    names = [t.name for t in graph.initializer]
+    assert len(names) == len(set(names))
     report = json.loads((int8_dir / "q.json").read_text())
-    assert report["cell_parity"] <= 1e-4
+    assert report["float_parity"] <= 1e-4
     # int8 costs some accuracy, not much: probabilities within a few hundredths.
     assert 0 < report["random_b64"]["max_abs"] < 0.05
     assert not (int8_dir / "actp_rollout_slip_int8.onnx.partial").exists()

@@ -1,7 +1,8 @@
 """Probe: closed-loop effect of the proactive optimiser's budget, model size and precision.
 
-Runs the proactive controller with the default ``slipmpc.OptimiserConfig`` (int8 rollouts,
-40 × 3) and at smaller budgets (samples × iterations), in fp32 and with the small models,
+Runs the proactive controller with its defaults (int8 rollouts, 40 × 3, plans scored by the
+slip ensemble's bound) and at other budgets (samples × iterations), in fp32, with the single
+classifier and with the small models (which have no ensemble),
 beside open loop, on the tuning's conditions (the training objects the tuning uses × TM-1/2/3 ×
 trapezoid/quintic, seeds ``100..100+repeats-1``; 90 trials per row at the default 3 repeats:
 a budget is a setting, chosen on training objects like the others), and writes per row the
@@ -41,19 +42,34 @@ from slipmpc.eval.runner import TrialSpec
 from slipmpc.result_files import write_json
 from slipmpc.sim.trajectories import MOTIONS
 
-# tag → (model variant, rollout precision, optimiser overrides). Elites scale with the
-# population as in the default (5 of 40), never below 4.
-BUDGETS: dict[str, tuple[str, str, dict[str, int]]] = {
-    "paper int8, 40 × 3 (default)": ("paper", "int8", {}),
-    "paper int8, 24 × 3": ("paper", "int8", {"samples": 24, "elites": 4}),
-    "paper int8, 24 × 2": ("paper", "int8", {"samples": 24, "iterations": 2, "elites": 4}),
-    "paper int8, 20 × 2": ("paper", "int8", {"samples": 20, "iterations": 2, "elites": 4}),
-    "paper int8, 16 × 2": ("paper", "int8", {"samples": 16, "iterations": 2, "elites": 4}),
-    "paper int8, 64 × 3": ("paper", "int8", {"samples": 64, "elites": 8}),
-    "paper int8, 96 × 3": ("paper", "int8", {"samples": 96, "elites": 12}),
-    "paper fp32, 40 × 3": ("paper", "fp32", {}),
-    "paper fp32, 64 × 3": ("paper", "fp32", {"samples": 64, "elites": 8}),
-    "small fp32, 40 × 3": ("small", "fp32", {}),
+# tag → (model variant, rollout precision, slip ensemble or single classifier, optimiser
+# overrides). Elites scale with the population as in the default (5 of 40), never below 4.
+BUDGETS: dict[str, tuple[str, str, bool, dict[str, int]]] = {
+    "paper int8, 40 × 3, ensemble (default)": ("paper", "int8", True, {}),
+    "paper int8, 24 × 3, ensemble": ("paper", "int8", True, {"samples": 24, "elites": 4}),
+    "paper int8, 24 × 2, ensemble": (
+        "paper",
+        "int8",
+        True,
+        {"samples": 24, "iterations": 2, "elites": 4},
+    ),
+    "paper int8, 64 × 3, ensemble": ("paper", "int8", True, {"samples": 64, "elites": 8}),
+    "paper fp32, 40 × 3, ensemble": ("paper", "fp32", True, {}),
+    "paper int8, 40 × 3, single classifier": ("paper", "int8", False, {}),
+    "paper int8, 24 × 2, single classifier": (
+        "paper",
+        "int8",
+        False,
+        {"samples": 24, "iterations": 2, "elites": 4},
+    ),
+    "paper fp32, 40 × 3, single classifier": ("paper", "fp32", False, {}),
+    "paper fp32, 64 × 3, single classifier (the paper's)": (
+        "paper",
+        "fp32",
+        False,
+        {"samples": 64, "elites": 8},
+    ),
+    "small fp32, 40 × 3, single classifier": ("small", "fp32", False, {}),
 }
 PROFILES = ("trapezoid", "quintic")  # the tuning's
 
@@ -138,8 +154,8 @@ def plot(out: dict[str, Any], path: str) -> None:
     ax.set_xlabel("optimised step, median (ms, closed loop)")
     ax.set_ylabel("MOR (°), mean over the trials")
     ax.set_title(
-        "Proactive controller's budget (samples × iterations), rollout precision and model "
-        "size, on the tuning's conditions",
+        "Proactive controller's budget (samples × iterations), rollout precision, scoring\n"
+        "(slip ensemble or single classifier) and model size, on the tuning's conditions",
         fontsize=8,
     )
     ax.set_xlim(left=0.0)
@@ -201,8 +217,10 @@ def main() -> None:
     ]
     jobs = [Job("open-loop", s, tag="open loop") for s in specs]
     for tag in tags:
-        variant, precision, cfg = BUDGETS[tag]
-        ov = json.dumps({"variant": variant, "precision": precision, "trajectory": cfg})
+        variant, precision, ensemble, cfg = BUDGETS[tag]
+        ov = json.dumps(
+            {"variant": variant, "precision": precision, "ensemble": ensemble, "trajectory": cfg}
+        )
         jobs += [Job("proactive", s, ov, tag=tag, keep_series=True) for s in specs]
     t0 = time.perf_counter()
     results = run_jobs(jobs, ControllerSettings(), args.workers, True, "budget")

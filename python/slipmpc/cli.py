@@ -207,8 +207,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from slipmpc.sim.trajectories import DEFAULT_GOAL, DEFAULT_START
 
     name = check_controller(args.controller)
-    if args.ensemble and name != "proactive":
-        raise ValueError(f"--ensemble is for the proactive controller, not {name}")
+    if args.ensemble is not None and name != "proactive":
+        flag = "--ensemble" if args.ensemble else "--no-ensemble"
+        raise ValueError(f"{flag} is for the proactive controller, not {name}")
     if args.video is not None:  # checked before anything runs
         from slipmpc.video import check_video_path
 
@@ -460,7 +461,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ensemble_help = (
         "proactive: score plans with the slip ensemble's bound mean + k*std "
-        "(actp_rollout_slip_ensemble*.onnx) instead of the single classifier"
+        "(actp_rollout_slip_ensemble*.onnx; the default where the models ship it, the "
+        "paper-size ones) or, with --no-ensemble, the single classifier"
     )
 
     p = sub.add_parser(
@@ -479,7 +481,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--models-dir", type=Path, default=None, help=models_help)
     p.add_argument("--variant", choices=VARIANTS, default=DEFAULT_VARIANT, help=variant_help)
     p.add_argument("--precision", choices=PRECISIONS, default=None, help=precision_help)
-    p.add_argument("--ensemble", action="store_true", help=ensemble_help)
+    p.add_argument("--ensemble", action=argparse.BooleanOptionalAction, help=ensemble_help)
     p.set_defaults(handler=_cmd_demo)
 
     p = sub.add_parser(
@@ -504,7 +506,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--models-dir", type=Path, default=None, help=models_help)
     p.add_argument("--variant", choices=VARIANTS, default=DEFAULT_VARIANT, help=variant_help)
     p.add_argument("--precision", choices=PRECISIONS, default=None, help=precision_help)
-    p.add_argument("--ensemble", action="store_true", help=ensemble_help)
+    p.add_argument("--ensemble", action=argparse.BooleanOptionalAction, help=ensemble_help)
     p.set_defaults(handler=_cmd_run)
 
     p = sub.add_parser(
@@ -532,7 +534,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--models-dir", type=Path, default=None, help=models_help)
     p.add_argument("--variant", choices=VARIANTS, default=DEFAULT_VARIANT, help=variant_help)
     p.add_argument("--precision", choices=PRECISIONS, default=None, help=precision_help)
-    p.add_argument("--ensemble", action="store_true", help=ensemble_help)
+    p.add_argument("--ensemble", action=argparse.BooleanOptionalAction, help=ensemble_help)
     p.add_argument(
         "--videos",
         type=_nonneg_int,

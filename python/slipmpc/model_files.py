@@ -207,6 +207,17 @@ def default_precision(root: Path, variant: str = DEFAULT_VARIANT) -> str:
     return "int8" if split and (root / file_name(INT8_KIND, variant)).is_file() else "fp32"
 
 
+def default_ensemble(root: Path, variant: str = DEFAULT_VARIANT, precision: str = "fp32") -> bool:
+    """Whether the proactive controller scores plans with the slip ensemble when not told:
+    when ``root`` holds the variant's split graphs and its rollout + slip-ensemble graph of
+    ``precision`` (the shipped paper-size models). On the training objects the ensemble's
+    bound turns the objects less than the single classifier at the same slip
+    (docs/results/tuning/)."""
+    split = all((root / file_name(k, variant)).is_file() for k in SPLIT_KINDS)
+    kind = ENSEMBLE_KIND if precision == "fp32" else ENSEMBLE_INT8_KIND
+    return split and (root / file_name(kind, variant)).is_file()
+
+
 def int8_rollout(root: Path, variant: str = DEFAULT_VARIANT) -> Path:
     """The int8 rollout graph of ``variant`` in ``root``; ModelFileError if it is absent."""
     path = root / file_name(INT8_KIND, variant)

@@ -41,7 +41,9 @@ class ControllerSettings:
         variant: ``"paper"`` (hidden 200) or ``"small"`` (hidden 64).
         precision: ``"fp32"`` or ``"int8"`` rollout graph of the proactive controller (None:
             int8 where the models ship it, see :meth:`ProactiveController.from_pretrained`).
-        ensemble: score the proactive controller's plans with the slip ensemble.
+        ensemble: score the proactive controller's plans with the slip ensemble (True) or the
+            single classifier (False); None: the ensemble where the models ship it, see
+            :meth:`ProactiveController.from_pretrained`.
         threads: onnxruntime intra-op threads.
         trajectory: :class:`slipmpc.OptimiserConfig` settings changed for ``proactive`` /
             ``reactive-traj``.
@@ -51,7 +53,7 @@ class ControllerSettings:
     models_dir: str | None = None
     variant: str = mf.DEFAULT_VARIANT
     precision: str | None = None
-    ensemble: bool = False
+    ensemble: bool | None = None
     threads: int = 1
     trajectory: dict[str, Any] = field(default_factory=dict)
     grip: dict[str, Any] = field(default_factory=dict)

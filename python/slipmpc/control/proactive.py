@@ -182,7 +182,7 @@ class ProactiveController(_TrajectoryController):
         variant: str = mf.DEFAULT_VARIANT,
         precision: str | None = None,
         config: OptimiserConfig | None = None,
-        ensemble: bool = False,
+        ensemble: bool | None = None,
         **overrides: Any,
     ) -> ProactiveController:
         """Load the shipped models (``models_dir=None``) or those of ``models_dir``.
@@ -201,8 +201,10 @@ class ProactiveController(_TrajectoryController):
                 when None, is the calibrated one in the models' metadata, else 0.5.
             ensemble: score plans with the slip ensemble (``actp_rollout_slip_ensemble``):
                 the members' mean + ``uncertainty`` (κ) × their spread, so that plans they
-                disagree on are not trusted (off by default: on the shipped models it does not
-                control better, docs/results.md).
+                disagree on are not trusted; False: with the single classifier. None
+                (default): the ensemble when ``models_dir`` holds the variant's ensemble graph
+                of ``precision`` and split graphs (the shipped paper-size models), else the
+                single classifier.
             **overrides: settings to change on ``config`` (``samples=40``, ...).
 
         Every graph is checked before it is loaded: its weight stamp (``slipmpc_sha256``, the
@@ -222,13 +224,15 @@ class ProactiveController(_TrajectoryController):
             raise ParameterError(
                 f"unknown precision {precision!r}; valid precisions: {mf.PRECISIONS}"
             )
-        if not isinstance(ensemble, bool):
-            raise ParameterError(f"ensemble must be True or False, got {ensemble!r}")
+        if ensemble is not None and not isinstance(ensemble, bool):
+            raise ParameterError(f"ensemble must be True, False or None, got {ensemble!r}")
         settings = _settings(config, overrides)
         root = mf.models_dir_or_default(models_dir)
         mode, first, second = mf.controller_files(root, variant)
         if precision is None:
             precision = mf.default_precision(root, variant)
+        if ensemble is None:
+            ensemble = mf.default_ensemble(root, variant, precision)
         fused: Path | None = root / mf.file_name(mf.FUSED_KIND, variant)
         if precision == "int8":
             if mode != "split":

@@ -96,6 +96,11 @@ class ExperimentConfig:
 
 
 def _header(cfg: ExperimentConfig, name: str, wall: float, repeats: int) -> dict[str, Any]:
+    root = mf.models_dir_or_default(cfg.settings.models_dir)
+    precision = cfg.settings.precision or mf.default_precision(root, cfg.settings.variant)
+    ensemble = cfg.settings.ensemble
+    if ensemble is None:
+        ensemble = mf.default_ensemble(root, cfg.settings.variant, precision)
     return {
         "experiment": name,
         "repeats": repeats,
@@ -103,11 +108,8 @@ def _header(cfg: ExperimentConfig, name: str, wall: float, repeats: int) -> dict
         "workers": cfg.workers,
         "models_dir": cfg.settings.models_dir or "shipped",
         "model_variant": cfg.settings.variant or "paper",
-        "precision": cfg.settings.precision
-        or mf.default_precision(
-            mf.models_dir_or_default(cfg.settings.models_dir), cfg.settings.variant
-        ),
-        "ensemble": cfg.settings.ensemble,
+        "precision": precision,
+        "ensemble": ensemble,
         "trajectory_config": OptimiserConfig(**cfg.settings.trajectory).to_dict(),
         "grip_force_config": asdict(GripForceConfig(**cfg.settings.grip)),
         "grip_force": "each object's gentle grasp (ObjectSpec.gentle_grip_force)",
@@ -802,7 +804,7 @@ def tune(cfg: ExperimentConfig) -> dict[str, Any]:
             for kappa in TRAJ_GRID["uncertainty"]:
                 traj = {"min_risk_reduction": margin, "gentle_bends": gentle}
                 if kappa is None:
-                    grid.append(("proactive", {"trajectory": traj}))
+                    grid.append(("proactive", {"ensemble": False, "trajectory": traj}))
                 else:
                     traj = {**traj, "uncertainty": kappa}
                     grid.append(("proactive", {"ensemble": True, "trajectory": traj}))

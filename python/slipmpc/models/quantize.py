@@ -1,21 +1,23 @@
-"""int8 rollout + classifier graph: ``actp_rollout_slip_int8.onnx`` (``..._small_int8`` for small).
+"""int8 rollout graph: ``actp_rollout_slip_int8.onnx`` (``..._small_int8`` for small).
 
-The controller's full optimisation is bound by the GEMMs of the LSTM steps it rolls out for
-every candidate (fp32: ~100 GFLOP/s on one core, near what ONNX Runtime's MatMul reaches at
-these shapes). Written in GEMM-cell form (:mod:`.cells`) and dynamically quantised (int8
-weights, activations quantised per call), the same graph runs its GEMMs on the CPU's int8
-units, 2-3x faster than the float graph at 28-64 candidates. The cost is accuracy, which
-:func:`export_int8_rollout` measures against the float model on random inputs and, given
-data, on real windows: the slip probabilities' error and how often the "slip anywhere in the
-horizon" decision at the calibrated threshold changes.
+The controller's full optimisation is bound by the LSTM steps it rolls out for every
+candidate. The int8 graph is the float rollout + classifier graph with its ``LSTM``,
+``MatMul`` and ``Gemm`` nodes dynamically quantised (int8 weights with one scale per matrix,
+activations quantised per call): ONNX Runtime runs each ``LSTM`` node as its fused
+``DynamicQuantizeLSTM``, the gate arithmetic included, which is faster than spelling the cells
+out as quantised GEMMs and float gates (fewer nodes at batch 1, no float gate nodes at 40) and
+closer to the float model. The cost is accuracy, which :func:`export_int8_rollout` measures
+against the float model on random inputs and, given data, on real windows: the slip
+probabilities' error and how often the "slip anywhere in the horizon" decision at the
+calibrated threshold changes.
 
     slipmpc quantize [--models DIR] [--variant small] [--data test.h5]
 
 quantises shipped or exported models in place (their torch modules are rebuilt from the
 contract graphs by :mod:`.onnx_import`). When the directory holds the slip-ensemble graph
 ``actp_rollout_slip_ensemble.onnx`` it also writes ``actp_rollout_slip_ensemble_int8.onnx``
-(:func:`export_int8_ensemble`: ACTP and the members in GEMM-cell form), with the same
-accuracy report for the members' probabilities and the bound ``mean + κ·std``.
+(:func:`export_int8_ensemble`), with the same accuracy report for the members' probabilities
+and the bound ``mean + κ·std``.
 """
 
 from __future__ import annotations
@@ -34,7 +36,6 @@ from slipmpc.model_files import KIND_KEY, PRECISION_KEY, STAMP_KEY, STATE_NAMES
 from slipmpc.result_files import to_json, write_json
 
 from .actp import ACTP
-from .cells import CellRolloutSlip, CellRolloutSlipEnsemble
 from .classifier import SlipClassifier
 from .ensemble import RolloutSlipEnsemble, SlipEnsemble
 from .export import PARITY_TOL, _example_inputs, _export, _RolloutSlip, model_metadata
@@ -72,23 +73,95 @@ def _slip_prob(sess: Any, feeds: dict[str, np.ndarray]) -> np.ndarray:
     return mf.run_batched(sess, feeds, batch=256)[1]
 
 
-def _quantize_cells(cell_path: Path) -> Any:
-    """The dynamically quantised model of a GEMM-cell float graph (as
+def _untie_lstm_weights(model: Any) -> None:
+    """Give every ``LSTM`` node its own copy of its weights ``W``, ``R``, ``B``.
+
+    The unrolled rollout's steps read one LSTM's weights through ``Identity`` nodes, and ONNX
+    Runtime's quantiser leaves an ``LSTM`` float unless its weights are initializers, which it
+    then rewrites in place (3 of the 20 nodes were quantised without this);
+    :func:`_share_equal_initializers` ties the quantised copies again.
+    """
+    import copy
+
+    inits = {t.name: t for t in model.graph.initializer}
+    producer = {o: n for n in model.graph.node for o in n.output}
+
+    def source(name: str) -> str:
+        while name not in inits and name in producer and producer[name].op_type == "Identity":
+            name = producer[name].input[0]
+        if name not in inits:
+            raise mf.ModelFileError(
+                f"an LSTM weight is computed, not stored ({name}): cannot quantise the graph"
+            )
+        return name
+
+    copies = []
+    for k, node in enumerate(model.graph.node):
+        if node.op_type != "LSTM":
+            continue
+        for j in (1, 2, 3):  # W, R, B
+            if j < len(node.input) and node.input[j]:
+                t = copy.deepcopy(inits[source(node.input[j])])
+                t.name = f"{t.name}__lstm{k}"
+                copies.append(t)
+                node.input[j] = t.name
+    model.graph.initializer.extend(copies)
+
+
+def _share_equal_initializers(model: Any) -> None:
+    """Keep one of every set of initializers with equal type, shape and values, and drop the
+    nodes and initializers nothing reads (the float weights the untied copies replaced)."""
+    from onnx import numpy_helper
+
+    keep: dict[tuple[int, tuple[int, ...], bytes], str] = {}
+    rename: dict[str, str] = {}
+    for t in model.graph.initializer:
+        key = (t.data_type, tuple(t.dims), numpy_helper.to_array(t).tobytes())
+        rename[t.name] = keep.setdefault(key, t.name)
+    kept = [t for t in model.graph.initializer if rename[t.name] == t.name]
+    del model.graph.initializer[:]
+    model.graph.initializer.extend(kept)
+    for node in model.graph.node:
+        for j, name in enumerate(node.input):
+            node.input[j] = rename.get(name, name)
+    graph_outputs = {o.name for o in model.graph.output}
+    while True:
+        read = {x for n in model.graph.node for x in n.input} | graph_outputs
+        dead = [n for n in model.graph.node if not any(o in read for o in n.output)]
+        if not dead:
+            break
+        for n in dead:
+            model.graph.node.remove(n)
+    unread = [t for t in model.graph.initializer if t.name not in read]
+    for t in unread:
+        model.graph.initializer.remove(t)
+
+
+def _quantize_lstm_graph(float_path: Path) -> Any:
+    """The dynamically quantised model of a float rollout graph (as
     :func:`export_int8_rollout` does it)."""
     import onnx
     from onnxruntime.quantization import QuantType, quantize_dynamic
 
-    q_path = cell_path.with_name("int8.onnx")
+    model = onnx.load(str(float_path))
+    _untie_lstm_weights(model)
+    untied = float_path.with_name("untied.onnx")
+    onnx.save(model, str(untied))
+    q_path = float_path.with_name("int8.onnx")
     quantize_dynamic(
-        str(cell_path),
+        str(untied),
         str(q_path),
-        op_types_to_quantize=["MatMul", "Gemm"],
+        op_types_to_quantize=["LSTM", "MatMul", "Gemm"],
         weight_type=QuantType.QInt8,  # u8 weights have no fast int8 kernel (2x slower)
-        # A scale per output column: one per matrix runs a batch-1 rollout 14-17 % faster
-        # but moves the horizon decision on 2.1 % of windows instead of 1.5 % (model card).
-        per_channel=True,
+        # One scale per matrix: a scale per output column changed the horizon decision on
+        # more test windows (2.5 % against 1.3 %) and was slower (docs/performance.md).
+        per_channel=False,
     )
-    return onnx.load(str(q_path))
+    quantized = onnx.load(str(q_path))
+    if any(n.op_type == "LSTM" for n in quantized.graph.node):
+        raise mf.ModelFileError("ONNX Runtime's quantiser left an LSTM node in float")
+    _share_equal_initializers(quantized)
+    return quantized
 
 
 def export_int8_rollout(
@@ -101,19 +174,19 @@ def export_int8_rollout(
 ) -> dict[str, Any]:
     """Write the int8 rollout graph of ``variant`` and measure what int8 costs.
 
-    The GEMM-cell float graph is checked against torch to :data:`PARITY_TOL` first; then
-    ``MatMul``/``Gemm`` are quantised (int8 weights with a scale per output column, uint8
-    activations quantised per call).
+    The float rollout + classifier graph is exported and checked against torch to
+    :data:`PARITY_TOL` first; then its ``LSTM``/``MatMul``/``Gemm`` nodes are quantised
+    (int8 weights with one scale per matrix, uint8 activations quantised per call).
 
     Returns:
-        ``{"file", "cell_parity", "threshold", "random_b1", "random_b64", "windows"}``: per
+        ``{"file", "float_parity", "threshold", "random_b1", "random_b64", "windows"}``: per
         input set the max and mean absolute slip-probability error against the float model
         (``windows`` only when given), and on windows the
         agreement of the horizon-level slip decision at the calibrated threshold plus the
         precision/recall/F1 of both models against the labels.
 
     Raises:
-        AssertionError: the float cell graph differs from torch by more than PARITY_TOL.
+        AssertionError: the float graph differs from torch by more than PARITY_TOL.
     """
     import onnx
 
@@ -129,17 +202,17 @@ def export_int8_rollout(
     n = {0: "N"}
     dyn = {**{s: {0: "B"} for s in STATE_NAMES}, "actions": n, "tactile_pred": n, "slip_prob": n}
     with tempfile.TemporaryDirectory() as tmp:
-        cell_path = Path(tmp) / "cell.onnx"
+        float_path = Path(tmp) / "float.onnx"
         example = tuple(torch.from_numpy(v) for v in feed_sets[1].values())
-        _export(CellRolloutSlip(actp, classifier), example, cell_path, "actp_rollout_slip", dyn, md)
-        cell = mf.load_session(cell_path, "actp_rollout_slip")
+        _export(module, example, float_path, "actp_rollout_slip", dyn, md)
+        exported = mf.load_session(float_path, "actp_rollout_slip")
         parity = max(
-            float(np.max(np.abs(_slip_prob(cell, f) - w)))
+            float(np.max(np.abs(_slip_prob(exported, f) - w)))
             for f, w in zip(feed_sets, want, strict=True)
         )
         if parity > PARITY_TOL:
-            raise AssertionError(f"cell-form graph differs from torch by {parity:.3g}")
-        model = _quantize_cells(cell_path)
+            raise AssertionError(f"float rollout graph differs from torch by {parity:.3g}")
+        model = _quantize_lstm_graph(float_path)
     del model.metadata_props[:]
     for k, v in {**md, PRECISION_KEY: "int8", KIND_KEY: mf.INT8_KIND}.items():
         if k == STAMP_KEY:  # the source graph's, not this one's
@@ -155,7 +228,7 @@ def export_int8_rollout(
 
     int8 = mf.load_session(out, mf.INT8_KIND)
     threshold = mf.threshold_or_default(md, out)
-    report: dict[str, Any] = {"file": str(out), "cell_parity": parity, "threshold": threshold}
+    report: dict[str, Any] = {"file": str(out), "float_parity": parity, "threshold": threshold}
     for name, f, w in zip(("random_b1", "random_b64", "windows"), feed_sets, want, strict=False):
         got = _slip_prob(int8, f)
         err = np.abs(got - w)
@@ -184,16 +257,16 @@ def export_int8_ensemble(
 ) -> dict[str, Any]:
     """Write the int8 rollout + slip-ensemble graph of ``variant`` and measure what int8 costs.
 
-    As :func:`export_int8_rollout`: the GEMM-cell float graph
-    (:class:`.cells.CellRolloutSlipEnsemble`) is checked against torch to
-    :data:`PARITY_TOL` first, then its ``MatMul``/``Gemm`` are quantised dynamically.
+    As :func:`export_int8_rollout`: the float rollout + ensemble graph is exported and checked
+    against torch to :data:`PARITY_TOL` first, then its ``LSTM``/``MatMul``/``Gemm`` nodes are
+    quantised dynamically.
 
     Args:
         meta: the float ensemble graph's metadata (model id, ensemble id, κ, threshold);
             written into the int8 graph with ``precision`` int8.
 
     Returns:
-        ``{"file", "cell_parity", "kappa", "threshold", "random_b1", "random_b64",
+        ``{"file", "float_parity", "kappa", "threshold", "random_b1", "random_b64",
         "windows"}``: per input set the max and mean absolute error against the float model of
         the members' probabilities (``members_*``), of the bound ``mean + κ·std``
         (``bound_*``) and of the predicted frames (``tactile_max_abs``, sensor units); on
@@ -201,7 +274,7 @@ def export_int8_ensemble(
         P/R/F1 of both models against the labels.
 
     Raises:
-        AssertionError: the float cell graph differs from torch by more than PARITY_TOL.
+        AssertionError: the float graph differs from torch by more than PARITY_TOL.
     """
     import onnx
 
@@ -226,19 +299,18 @@ def export_int8_ensemble(
         "slip_members": n,
     }
     with tempfile.TemporaryDirectory() as tmp:
-        cell_path = Path(tmp) / "cell.onnx"
+        float_path = Path(tmp) / "float.onnx"
         example = tuple(torch.from_numpy(v) for v in feed_sets[1].values())
-        cell_module = CellRolloutSlipEnsemble(actp, ensemble)
-        _export(cell_module, example, cell_path, mf.ENSEMBLE_KIND, dyn, md)
-        cell = mf.load_session(cell_path, mf.ENSEMBLE_KIND)
+        _export(module, example, float_path, mf.ENSEMBLE_KIND, dyn, md)
+        exported = mf.load_session(float_path, mf.ENSEMBLE_KIND)
         parity = max(
             float(np.max(np.abs(g - w_)))
             for f, w in zip(feed_sets, want, strict=True)
-            for g, w_ in zip(mf.run_batched(cell, f, batch=256), w, strict=True)
+            for g, w_ in zip(mf.run_batched(exported, f, batch=256), w, strict=True)
         )
         if parity > PARITY_TOL:
-            raise AssertionError(f"ensemble cell-form graph differs from torch by {parity:.3g}")
-        model = _quantize_cells(cell_path)
+            raise AssertionError(f"float ensemble graph differs from torch by {parity:.3g}")
+        model = _quantize_lstm_graph(float_path)
     del model.metadata_props[:]
     for k, v in {**md, PRECISION_KEY: "int8", KIND_KEY: mf.ENSEMBLE_INT8_KIND}.items():
         entry = model.metadata_props.add()
@@ -255,7 +327,7 @@ def export_int8_ensemble(
     threshold = mf.threshold_or_default(md, out)
     report: dict[str, Any] = {
         "file": str(out),
-        "cell_parity": parity,
+        "float_parity": parity,
         "kappa": kappa,
         "threshold": threshold,
     }
@@ -290,7 +362,7 @@ def quantize_main(argv: Sequence[str] | None = None) -> int:
 
     p = argparse.ArgumentParser(
         prog="slipmpc quantize",
-        description="Write actp_rollout_slip_int8.onnx (GEMM-cell form, int8 weights; "
+        description="Write actp_rollout_slip_int8.onnx (int8 LSTM and GEMM weights; "
         "actp_rollout_slip_small_int8.onnx for --variant small) from the contract graphs "
         "actp.onnx + slip_classifier.onnx and report its accuracy against the float model; "
         "likewise actp_rollout_slip_ensemble_int8.onnx when actp_rollout_slip_ensemble.onnx "
