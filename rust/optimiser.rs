@@ -97,8 +97,9 @@ impl Default for OptimiserConfig {
     fn default() -> Self {
         Self {
             // 40 × 3 (86 rollouts with the reference check): a full optimisation of the
-            // paper-size int8 models in ~9 ms, a fifth of the control period, and in closed loop
-            // not measurably worse than 64 × 3 (docs/performance.md#closed-loop-budget).
+            // paper-size int8 models in 9-15 ms, under a third of the control period; in closed
+            // loop 64 × 3 turns the objects a little less at 1.4× the time, two iterations more
+            // (docs/performance.md#closed-loop-budget).
             samples: 40,
             iterations: 3,
             elites: 5,

@@ -45,6 +45,7 @@ def test_a_mujoco_run_writes_its_result(tmp_path: Path, capsys: pytest.CaptureFi
             "--dynamics-factor, --no-move-to-start: for the franky backends",
         ),
         (["--require-realtime"], "--require-realtime: for the franky backends"),
+        (["--controller", "open-loop", "--no-ensemble"], "--no-ensemble is for the proactive"),
         (
             ["--backend", "franky-sim", "--tactile-replay", "x.h5", "--paced"],
             "--paced is for the mujoco backend",

@@ -456,7 +456,7 @@ def build_parser() -> argparse.ArgumentParser:
         "per control step (20 fps), the pads' fields and predicted slip drawn over it"
     )
     precision_help = (
-        "proactive rollout graph: int8 (actp_rollout_slip*_int8.onnx, ~2x faster) or fp32; "
+        "proactive rollout graph: int8 (actp_rollout_slip*_int8.onnx, 1.3-2x faster) or fp32; "
         "default int8 where the variant ships it (paper), else fp32"
     )
     ensemble_help = (

@@ -193,7 +193,7 @@ class ProactiveController(_TrajectoryController):
             threads: ONNX Runtime intra-op threads (1 leaves a core to the simulation).
             variant: ``"paper"`` (hidden 200) or ``"small"`` (hidden 64, ``*_small.onnx``).
             precision: ``"int8"`` or ``"fp32"``: with int8 the candidates are rolled out by
-                the int8 graph (a full optimisation about 2x faster with the paper-size models;
+                the int8 graph (a full optimisation 1.3-2x faster with the paper-size models;
                 its accuracy cost is in the model card); the context encoder stays fp32. None
                 (default): int8 when ``models_dir`` holds the variant's int8 graph and split
                 graphs (the shipped paper-size models), else fp32.

@@ -409,7 +409,9 @@ def table1(cfg: ExperimentConfig) -> dict[str, Any]:
     motions = cfg.motions or MOTIONS
     profiles = cfg.profiles or PROFILES
     jobs = _grid_jobs(TABLE_CONTROLLERS, objects, motions, profiles, repeats)
-    ablation = json.dumps({"trajectory": {"threshold": PROJECTION_ONLY}})
+    # The single classifier's probabilities stay below 1, so at threshold 1 nothing is ever
+    # optimised (the ensemble's bound is clamped to 1 and could reach it).
+    ablation = json.dumps({"ensemble": False, "trajectory": {"threshold": PROJECTION_ONLY}})
     jobs += [
         Job("proactive", j.spec, ablation, tag=ABLATION)
         for j in jobs
@@ -809,7 +811,7 @@ def tune(cfg: ExperimentConfig) -> dict[str, Any]:
                     traj = {**traj, "uncertainty": kappa}
                     grid.append(("proactive", {"ensemble": True, "trajectory": traj}))
     # The ablation: the bounds alone. Listed with the proactive rows, never chosen as best.
-    ablation = [("proactive", {"trajectory": {"threshold": PROJECTION_ONLY}})]
+    ablation = [("proactive", {"ensemble": False, "trajectory": {"threshold": PROJECTION_ONLY}})]
     grid += ablation
     if cfg.controllers is not None:
         grid = [(c, ov) for c, ov in grid if c in cfg.controllers]

@@ -154,7 +154,7 @@ def _quantize_lstm_graph(float_path: Path) -> Any:
         op_types_to_quantize=["LSTM", "MatMul", "Gemm"],
         weight_type=QuantType.QInt8,  # u8 weights have no fast int8 kernel (2x slower)
         # One scale per matrix: a scale per output column changed the horizon decision on
-        # more test windows (2.5 % against 1.3 %) and was slower (docs/performance.md).
+        # more test windows (2.5 % against 1.3 %, batches of 256) and was slower.
         per_channel=False,
     )
     quantized = onnx.load(str(q_path))

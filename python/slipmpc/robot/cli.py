@@ -108,6 +108,12 @@ def register(sub: Any) -> None:
         default=None,
         help="rollout graph (default: int8 where the models ship it, else fp32, as `run`)",
     )
+    p.add_argument(
+        "--ensemble",
+        action=argparse.BooleanOptionalAction,
+        help="proactive: score plans with the slip ensemble's bound (default where the models "
+        "ship it) or, with --no-ensemble, the single classifier, as `run`",
+    )
     p.set_defaults(handler=run_command)
 
 
@@ -173,8 +179,15 @@ def run_command(args: argparse.Namespace) -> int:
         raise ValueError(f"--host is for --backend franky, not {args.backend}")
     _refuse_options_of_other_backends(args)
     models = None if args.models_dir is None else str(args.models_dir)
+    if args.ensemble is not None and name != "proactive":
+        flag = "--ensemble" if args.ensemble else "--no-ensemble"
+        raise ValueError(f"{flag} is for the proactive controller, not {name}")
     settings = ControllerSettings(
-        models_dir=models, variant=args.variant, precision=args.precision, threads=1
+        models_dir=models,
+        variant=args.variant,
+        precision=args.precision,
+        ensemble=args.ensemble,
+        threads=1,
     )
     controller = make_controller(name, settings)
     monitor = None if name == "open-loop" else SlipDetector(models, 1, args.variant)
