@@ -111,8 +111,13 @@ def _untie_lstm_weights(model: Any) -> None:
 def _share_equal_initializers(model: Any) -> None:
     """Keep one of every set of initializers with equal type, shape and values, and drop the
     nodes and initializers nothing reads (the float weights the untied copies replaced)."""
-    from onnx import numpy_helper
+    from onnx import AttributeProto, numpy_helper
 
+    # Names read inside subgraphs (If, Loop, Scan) are not followed here; the rollout graphs
+    # are unrolled and have none.
+    subgraph = (AttributeProto.GRAPH, AttributeProto.GRAPHS)
+    if any(a.type in subgraph for n in model.graph.node for a in n.attribute):
+        raise mf.ModelFileError("cannot tie the weights of a graph with subgraphs")
     keep: dict[tuple[int, tuple[int, ...], bytes], str] = {}
     rename: dict[str, str] = {}
     for t in model.graph.initializer:
