@@ -198,7 +198,9 @@ class ProactiveController(_TrajectoryController):
                 (default): int8 when ``models_dir`` holds the variant's int8 graph and split
                 graphs (the shipped paper-size models), else fp32.
             config: optimiser settings (default: ``OptimiserConfig()``). Its ``threshold``,
-                when None, is the calibrated one in the models' metadata, else 0.5.
+                when None, is the calibrated one in the models' metadata, else 0.5;
+                a given one applies to what scores the plans (the single classifier's
+                probability or the ensemble's bound, calibrated at different values).
             ensemble: score plans with the slip ensemble (``actp_rollout_slip_ensemble``):
                 the members' mean + ``uncertainty`` (κ) × their spread, so that plans they
                 disagree on are not trusted; False: with the single classifier. None
