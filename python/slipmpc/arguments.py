@@ -20,3 +20,11 @@ def position(text: str) -> tuple[float, float, float]:
             f"expected three finite numbers 'x,y,z' in metres (e.g. 0.4,-0.3,0.3), got {text!r}"
         )
     return (vals[0], vals[1], vals[2])
+
+
+def check_ensemble_flag(ensemble: bool | None, controller: str) -> None:
+    """Refuse ``--ensemble`` / ``--no-ensemble`` (``ensemble`` not None) for a controller other
+    than the proactive one, which alone scores plans (ValueError)."""
+    if ensemble is not None and controller != "proactive":
+        flag = "--ensemble" if ensemble else "--no-ensemble"
+        raise ValueError(f"{flag} is for the proactive controller, not {controller}")

@@ -200,6 +200,7 @@ def _settings(args: argparse.Namespace) -> ControllerSettings:
 
 def _cmd_run(args: argparse.Namespace) -> int:
     """One closed-loop trial with one controller."""
+    from slipmpc.arguments import check_ensemble_flag
     from slipmpc.control.baselines import SlipDetector
     from slipmpc.control.factory import check_controller, make_controller
     from slipmpc.eval.runner import TrialSpec, run_trial
@@ -207,9 +208,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from slipmpc.sim.trajectories import DEFAULT_GOAL, DEFAULT_START
 
     name = check_controller(args.controller)
-    if args.ensemble is not None and name != "proactive":
-        flag = "--ensemble" if args.ensemble else "--no-ensemble"
-        raise ValueError(f"{flag} is for the proactive controller, not {name}")
+    check_ensemble_flag(args.ensemble, name)
     if args.video is not None:  # checked before anything runs
         from slipmpc.video import check_video_path
 

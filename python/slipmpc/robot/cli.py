@@ -139,6 +139,7 @@ def _refuse_options_of_other_backends(args: argparse.Namespace) -> None:
 
 def run_command(args: argparse.Namespace) -> int:
     """The ``robot`` subcommand (see :func:`register`)."""
+    from slipmpc.arguments import check_ensemble_flag
     from slipmpc.control.baselines import SlipDetector
     from slipmpc.control.factory import ControllerSettings, check_controller, make_controller
     from slipmpc.eval.runner import TrialSpec, motion_label
@@ -179,9 +180,7 @@ def run_command(args: argparse.Namespace) -> int:
         raise ValueError(f"--host is for --backend franky, not {args.backend}")
     _refuse_options_of_other_backends(args)
     models = None if args.models_dir is None else str(args.models_dir)
-    if args.ensemble is not None and name != "proactive":
-        flag = "--ensemble" if args.ensemble else "--no-ensemble"
-        raise ValueError(f"{flag} is for the proactive controller, not {name}")
+    check_ensemble_flag(args.ensemble, name)
     settings = ControllerSettings(
         models_dir=models,
         variant=args.variant,
