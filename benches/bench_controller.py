@@ -344,9 +344,16 @@ def main() -> int:
     given = {"threshold": args.threshold, "samples": args.samples, "elites": args.elites}
     overrides = {k: v for k, v in given.items() if v is not None}
     # The single classifier, whose graphs the peers call (the ensemble, the controller's
-    # default where shipped, has no peer here).
+    # default where shipped, has no peer here), and plans bounded as the peers bound them:
+    # no gentle caps, no cap at the reference's speed.
     ctl = slipmpc.ProactiveController.from_pretrained(
-        models, variant=args.variant, precision=args.precision, ensemble=False, **overrides
+        models,
+        variant=args.variant,
+        precision=args.precision,
+        ensemble=False,
+        gentle_bends=False,
+        hasten=True,
+        **overrides,
     )
     cfg = ctl.config.to_dict()
 

@@ -17,7 +17,10 @@
 //! when there is nothing planned left to bend, e.g. at the goal).
 //! With [`OptimiserConfig::gentle_bends`] every candidate is also capped at the reference's
 //! largest acceleration over the horizon, so that no bend loads the grasp harder than the
-//! reference would, a harm the learned models may not see.
+//! reference would, a harm the learned models may not see. Unless
+//! [`OptimiserConfig::hasten`] is set, every candidate's linear speed is also capped at the
+//! reference's, step by step: bends change the plan's timing by slowing it only, so the hand
+//! never runs ahead of the plan and past where it stops.
 
 use std::time::{Duration, Instant};
 

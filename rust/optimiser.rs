@@ -82,6 +82,13 @@ pub struct OptimiserConfig {
     /// the return to the reference after one loads it harder than the plan would, whatever the
     /// learned models predict.
     pub gentle_bends: bool,
+    /// Whether a bend may make the hand faster than the reference: off, every candidate's
+    /// linear speed is capped at the reference's, step by step ([`cap_at_reference_speed`]),
+    /// before the projection onto the bounds (which still lets a hand already faster than the
+    /// reference brake at the bounds). Bends then change the plan's timing by slowing it only: a hand that runs ahead of the
+    /// plan carries speed past where the plan stops and must brake at the bounds or be pulled
+    /// back, loads the plan itself avoids.
+    pub hasten: bool,
 }
 
 /// Most candidates per iteration: 1000× a real-time budget, and the most whose buffers (and
@@ -92,6 +99,16 @@ pub const MAX_ITERATIONS: usize = 1_000;
 
 /// The default bound on the angular twist change per control step, rad/s.
 const ANGULAR_STEP: f64 = 0.4 / 3.0;
+
+/// `v` as an error message shows it: plain for everyday magnitudes, in exponent form for very
+/// small or large ones (`5e-324`, not 324 digits).
+fn readable(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() || (1e-4..1e6).contains(&v.abs()) {
+        v.to_string()
+    } else {
+        format!("{v:e}")
+    }
+}
 
 impl Default for OptimiserConfig {
     fn default() -> Self {
@@ -133,9 +150,12 @@ impl Default for OptimiserConfig {
             // (int8, 40 samples; docs/results/tuning/tune.md). Small, since a bend that slows the
             // hand no longer has to be caught up (the closed loop's plan clock).
             min_risk_reduction: 0.05,
-            // Off for the proactive controller: on the training objects its bends avoid more
-            // slip uncapped (docs/results/tuning/tune.md); the reactive controller turns it on.
-            gentle_bends: false,
+            // On for both trajectory controllers, with `hasten` off: together they turn the
+            // training objects least of the tuning grid; the cap on speed also finishes the
+            // proactive controller's motions sooner (the reactive one's later, at less slip;
+            // docs/results/tuning/tune.md).
+            gentle_bends: true,
+            hasten: false,
         }
     }
 }
@@ -168,7 +188,7 @@ impl OptimiserConfig {
             if v.is_finite() && v >= lo && v <= hi {
                 Ok(())
             } else {
-                Err(SlipMpcError::parameter(name, text, v))
+                Err(SlipMpcError::parameter(name, text, readable(v)))
             }
         };
         in_range("shrink", self.shrink, 1.0, 100.0, "must be in [1, 100]")?;
@@ -193,8 +213,20 @@ impl OptimiserConfig {
             1.0,
             "must be in [0, 1]",
         )?;
-        in_range("momentum", self.momentum, 0.0, 0.999, "must be in [0, 1)")?;
-        in_range("threshold", self.threshold, 1e-6, 1.0, "must be in (0, 1]")?;
+        in_range(
+            "momentum",
+            self.momentum,
+            0.0,
+            0.999,
+            "must be in [0, 0.999]",
+        )?;
+        in_range(
+            "threshold",
+            self.threshold,
+            1e-6,
+            1.0,
+            "must be in [1e-6, 1]",
+        )?;
         in_range(
             "uncertainty",
             self.uncertainty,
@@ -218,6 +250,11 @@ impl OptimiserConfig {
                 &format!("every component must be in [0, 100] (component {j})"),
             )?;
         }
+        self.validate_bounds()
+    }
+
+    /// Checks `lower` and `upper`.
+    fn validate_bounds(&self) -> Result<()> {
         // Finite, and within the f32 the optimiser projects in: AccelerationBounds takes ±inf
         // as "no bound", which a config must not switch on by accident (`lower=-inf`).
         for (name, bound) in [("lower", &self.lower), ("upper", &self.upper)] {
@@ -228,7 +265,24 @@ impl OptimiserConfig {
                 return Err(SlipMpcError::parameter(
                     name,
                     format!("every component must be finite, within ±3.4e38 (component {j})"),
-                    bound[j],
+                    readable(bound[j]),
+                ));
+            }
+        }
+        // Checked here rather than by AccelerationBounds, whose errors name them `lb` and `ub`;
+        // in the f32 the optimiser projects in, where -1e-50 is -0.
+        for (name, bound, below) in [("lower", &self.lower, true), ("upper", &self.upper, false)] {
+            #[allow(clippy::cast_possible_truncation)] // within ±f32::MAX, checked above
+            let signed = |b: f64| {
+                let b = b as f32;
+                if below { b < 0.0 } else { b > 0.0 }
+            };
+            if let Some(j) = bound.iter().position(|&b| !signed(b)) {
+                let sign = if below { "<" } else { ">" };
+                return Err(SlipMpcError::parameter(
+                    name,
+                    format!("every component must be {sign} 0 in f32 (component {j})"),
+                    readable(bound[j]),
                 ));
             }
         }
@@ -260,6 +314,23 @@ pub struct Solution {
     pub iterations: usize,
     /// Candidates evaluated.
     pub evaluations: usize,
+}
+
+/// Scales each step's linear twist of `plan` (`[c][6]`) down to the linear speed of the same
+/// step of `reference` where it is faster; angular twists and slower steps are left as they are.
+pub fn cap_at_reference_speed(plan: &mut [f32], reference: &[f32]) {
+    for (p, r) in plan
+        .chunks_exact_mut(TWIST_DIM)
+        .zip(reference.chunks_exact(TWIST_DIM))
+    {
+        // Squared speeds first: most steps are not capped, and need no square root.
+        let speed2 = p[0] * p[0] + p[1] * p[1] + p[2] * p[2];
+        let cap2 = r[0] * r[0] + r[1] * r[1] + r[2] * r[2];
+        if speed2 > cap2 {
+            let k = cap2.sqrt() / speed2.sqrt();
+            p[..3].iter_mut().for_each(|v| *v *= k);
+        }
+    }
 }
 
 /// Probes of the best feasible candidate per iteration: three uniform shrinks towards the
@@ -657,6 +728,12 @@ impl Optimiser {
         let weights = &self.weights[..count * wl];
         let plans = &mut self.plans[..count * tl];
         self.modulator.modulate_batch_into(weights, plans)?;
+        if !self.config.hasten {
+            let reference = self.modulator.reference();
+            for plan in plans.chunks_exact_mut(tl) {
+                cap_at_reference_speed(plan, reference);
+            }
+        }
         match self.change_caps {
             Some(caps) => {
                 for plan in plans.chunks_exact_mut(tl) {
@@ -968,6 +1045,63 @@ mod tests {
     }
 
     #[test]
+    fn caps_each_step_at_the_reference_speed() {
+        let reference = [0.3, 0.4, 0.0, 0.1, 0.0, 0.0, 0.2, 0.0, 0.0, 0.0, 0.0, 0.0];
+        // Step 0 at twice the reference's 0.5 m/s, turned; step 1 slower than its 0.2 m/s.
+        let mut plan = [0.0, 1.0, 0.0, 0.7, 0.0, 0.0, 0.1, 0.1, 0.0, 0.0, 0.0, 0.3];
+        cap_at_reference_speed(&mut plan, &reference);
+        assert!((plan[1] - 0.5).abs() < 1e-6 && plan[0] == 0.0 && plan[3] == 0.7);
+        assert_eq!(plan[6..], [0.1, 0.1, 0.0, 0.0, 0.0, 0.3]);
+    }
+
+    /// Slips unless the hand is faster than `floor` at every step.
+    struct SpeedFloor {
+        floor: f32,
+    }
+
+    impl SlipEvaluator for SpeedFloor {
+        fn evaluate(&mut self, plans: &[f32], count: usize, slip: &mut [f32]) -> Result<()> {
+            for (i, row) in plans.chunks_exact(TWIST_DIM).enumerate().take(count * 10) {
+                let speed = (row[0] * row[0] + row[1] * row[1] + row[2] * row[2]).sqrt();
+                slip[i] = if speed > self.floor { 0.1 } else { 0.9 };
+            }
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn bends_hasten_only_when_allowed() -> std::result::Result<(), SlipMpcError> {
+        let basis = GaussianBasis::default();
+        let reference = constant_reference(0.3);
+        let observed = [0.3, 0.0, 0.0, 0.0, 0.0, 0.0];
+        for hasten in [false, true] {
+            let config = OptimiserConfig {
+                hasten,
+                // The gentle caps would hold a constant reference's hand near its speed.
+                gentle_bends: false,
+                samples: 64,
+                iterations: 4,
+                ..OptimiserConfig::default()
+            };
+            let mut opt = Optimiser::new(&basis, config)?;
+            let s = opt.optimise(&mut SpeedFloor { floor: 0.31 }, &reference, &observed)?;
+            let fastest = s
+                .plan
+                .chunks_exact(TWIST_DIM)
+                .map(|r| (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt())
+                .fold(0.0_f32, f32::max);
+            // Capped, no plan is faster than the reference, so none is predicted slip-free.
+            assert_eq!(s.feasible, hasten, "hasten {hasten}: {s:?}");
+            assert_eq!(
+                fastest > 0.3 + 1e-6,
+                hasten,
+                "hasten {hasten}: fastest {fastest}"
+            );
+        }
+        Ok(())
+    }
+
+    #[test]
     fn peak_change_of_a_hand_made_plan() {
         // From rest: +0.03 m/s in x, then +0.04 in y (norm 0.05 on the third step with the
         // x change), angular 0.1 rad/s about z once.
@@ -1077,6 +1211,54 @@ mod tests {
                 Err(SlipMpcError::InvalidParameter { .. })
             ));
         }
+    }
+
+    #[test]
+    fn config_errors_name_the_field_and_its_real_range() {
+        let message = |config: OptimiserConfig| match config.validate() {
+            Err(e) => e.to_string(),
+            Ok(()) => String::from("accepted"),
+        };
+        let threshold = message(OptimiserConfig {
+            threshold: 5e-324,
+            ..OptimiserConfig::default()
+        });
+        assert!(
+            threshold.contains("[1e-6, 1]") && threshold.contains("5e-324"),
+            "{threshold}"
+        );
+        let momentum = message(OptimiserConfig {
+            momentum: 0.9995,
+            ..OptimiserConfig::default()
+        });
+        assert!(momentum.contains("[0, 0.999]"), "{momentum}");
+        let lower = message(OptimiserConfig {
+            lower: [0.1; 6],
+            ..OptimiserConfig::default()
+        });
+        assert!(lower.contains("lower") && !lower.contains("lb"), "{lower}");
+        let upper = message(OptimiserConfig {
+            upper: [-0.1; 6],
+            ..OptimiserConfig::default()
+        });
+        assert!(upper.contains("upper") && !upper.contains("ub"), "{upper}");
+        // Zero in the optimiser's f32; and a huge bound is shown in exponent form.
+        let tiny = message(OptimiserConfig {
+            lower: [-1e-50; 6],
+            ..OptimiserConfig::default()
+        });
+        assert!(
+            tiny.starts_with("lower:") && tiny.contains("-1e-50"),
+            "{tiny}"
+        );
+        let huge = message(OptimiserConfig {
+            lower: [-1e300; 6],
+            ..OptimiserConfig::default()
+        });
+        assert!(
+            huge.starts_with("lower:") && huge.contains("-1e300"),
+            "{huge}"
+        );
     }
 
     proptest! {

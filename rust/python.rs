@@ -742,6 +742,8 @@ optimiser_config! {
     min_risk_reduction: f64 = number;
     /// A bend may not accelerate the hand harder than the reference (its largest twist change per step over the horizon, linear and angular).
     gentle_bends: bool = flag;
+    /// A bend may make the hand faster than the reference (off: each step's linear speed is capped at the reference's).
+    hasten: bool = flag;
     /// Basis functions n.
     n_basis: usize = |k: &str, v: &Bound<'_, PyAny>| count_in(k, v, MAX_N_BASIS);
     /// Horizon c in control steps.
@@ -772,6 +774,7 @@ impl Default for PyOptimiserConfig {
             uncertainty: c.uncertainty,
             min_risk_reduction: c.min_risk_reduction,
             gentle_bends: c.gentle_bends,
+            hasten: c.hasten,
             n_basis: b.n_basis(),
             horizon: b.horizon(),
             width: b.width(),
@@ -802,6 +805,7 @@ impl PyOptimiserConfig {
             uncertainty: self.uncertainty,
             min_risk_reduction: self.min_risk_reduction,
             gentle_bends: self.gentle_bends,
+            hasten: self.hasten,
         };
         c.validate()?;
         Ok((

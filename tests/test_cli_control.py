@@ -120,7 +120,10 @@ def test_experiment_robustness_pairs_every_controller_on_the_same_draws(
         ),
         (["run", "--controller", "open-loop", "--object", "Domino", "--goal", "a,b,c"], "x,y,z"),
         (["experiment", "table9", "--out", "/tmp/x"], "invalid choice"),
-        (["experiment", "tune", "--out", "/tmp/x", "--controllers", " , "], "names no controller"),
+        (
+            ["experiment", "tune", "--out", "/tmp/x", "--controllers", " , "],
+            "--controllers names nothing",
+        ),
         (
             ["experiment", "table1", "--out", "/tmp/x", "--motions", "TM-1,TM-9"],
             "valid motions: TM-1, TM-2, TM-3",

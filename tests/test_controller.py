@@ -84,8 +84,12 @@ def python_split_slip(models: Path, tactile, robot, plans: np.ndarray) -> np.nda
 
 def test_fast_path_agrees_with_onnxruntime_from_python(models: Path, contract_models: Path):
     tactile, robot, reference, observed = inputs()
-    split = ProactiveController.from_pretrained(models, threshold=1.0)
-    contract = ProactiveController.from_pretrained(contract_models, threshold=1.0)
+    # Without gentle bends the fast path's plan is the reference projected onto the bounds
+    # alone (with them, also onto the caps: test_follow_executes_the_projected_reference).
+    split = ProactiveController.from_pretrained(models, threshold=1.0, gentle_bends=False)
+    contract = ProactiveController.from_pretrained(
+        contract_models, threshold=1.0, gentle_bends=False
+    )
     assert (split.mode, contract.mode) == ("split", "contract")
     a = split.step(tactile, robot, reference, observed)
     b = contract.step(tactile, robot, reference, observed)
@@ -126,6 +130,25 @@ def test_full_optimisation_is_consistent_and_bounded(models: Path):
     steps = np.diff(np.vstack([observed, r.plan]), axis=0)
     assert np.all(steps >= np.array(ctl.config.lower) - 1e-6)
     assert np.all(steps <= np.array(ctl.config.upper) + 1e-6)
+
+
+def test_bends_are_never_faster_than_the_reference(models: Path):
+    """By default (``hasten`` off) no step of a plan is faster than the reference's; the
+    option that allows it is passed through (its effect: the core's
+    ``bends_hasten_only_when_allowed``)."""
+    tactile, robot, _, _ = inputs(1)
+    reference = np.tile(np.array([0.3, 0.1, 0.0, 0.0, 0.0, 0.2], np.float32), (10, 1))
+    observed = reference[0].copy()  # a reference the bounds can follow from here
+    cap = float(np.linalg.norm(reference[0, :3]))
+    assert ProactiveController.from_pretrained(models, hasten=True).config.hasten
+    for seed in range(4):
+        ctl = ProactiveController.from_pretrained(
+            models, threshold=0.05, samples=32, elites=4, seed=seed, min_risk_reduction=0.0
+        )
+        assert not ctl.config.hasten
+        r = ctl.step(tactile, robot, reference, observed)
+        assert r.optimised
+        assert np.all(np.linalg.norm(r.plan[:, :3], axis=1) <= cap + 1e-5)
 
 
 @pytest.mark.parametrize("gentle", [False, True])
@@ -276,22 +299,24 @@ def test_config_round_trip_and_bad_config(models: Path):
         ProactiveController.from_pretrained(models, sample=3)
     with pytest.raises(ParameterError, match="elites"):
         ProactiveController.from_pretrained(models, samples=4, elites=8)
-    with pytest.raises(ParameterError, match="lb"):
+    with pytest.raises(ParameterError, match="lower: every component must be < 0"):
         ProactiveController.from_pretrained(models, lower=0.1)
     with pytest.raises(ParameterError, match="threads"):
         ProactiveController.from_pretrained(models, threads=0)
     with pytest.raises(ParameterError, match="horizon"):
         ProactiveController.from_pretrained(models, horizon=8)
-    assert default.gentle_bends is False  # the proactive default; reactive turns it on
-    assert default.replace(gentle_bends=True).gentle_bends
+    assert default.gentle_bends is True  # both trajectory controllers' default
+    assert default.replace(gentle_bends=False).gentle_bends is False
     assert ReactiveTrajectoryController.from_pretrained(models).config.gentle_bends
-    assert ProactiveController.from_pretrained(models).config.gentle_bends is False
+    assert ProactiveController.from_pretrained(models).config.gentle_bends
+    assert not default.hasten
+    assert default.replace(hasten=True).hasten
     # the reactive controller starts from its own tuned settings, each of which can be given
     reactive = ReactiveTrajectoryController.from_pretrained(models).config
     assert reactive.threshold == 0.5
     assert reactive.min_risk_reduction == 0.0
-    np.testing.assert_allclose(reactive.upper, [0.1] * 3 + [0.1 * 8 / 3] * 3)
-    np.testing.assert_allclose(reactive.lower, [-0.1] * 3 + [-0.1 * 8 / 3] * 3)
+    np.testing.assert_allclose(reactive.upper, [0.05] * 3 + [0.05 * 8 / 3] * 3, rtol=1e-6)
+    np.testing.assert_allclose(reactive.lower, [-0.05] * 3 + [-0.05 * 8 / 3] * 3, rtol=1e-6)
     # threshold=None: the classifier's calibrated one (the shipped models carry one, 0.25)
     shipped = slipmpc.model_files.models_dir_or_default(None) / "slip_classifier.onnx"
     meta = slipmpc.model_files.read_metadata(shipped, "slip_classifier")
@@ -514,3 +539,19 @@ def test_missing_and_malformed_models(models: Path, tmp_path: Path, monkeypatch)
     monkeypatch.setenv("SLIPMPC_ORT_LIBRARY", str(tmp_path / "libonnxruntime.so.9"))
     with pytest.raises(OnnxRuntimeError, match="not a file"):
         ProactiveController.from_pretrained(models)
+
+
+def test_precision_and_ensemble_defaults_follow_the_files(tmp_path: Path) -> None:
+    """int8 and the ensemble where the shipped models have their graphs; fp32 and the single
+    classifier where a directory lacks them; an explicit choice is kept."""
+    from slipmpc import model_files as mf
+
+    shipped = mf.default_models_dir()
+    assert mf.resolve_precision_and_ensemble(shipped, "paper", None, None) == ("int8", True)
+    assert mf.resolve_precision_and_ensemble(shipped, "paper", "fp32", None) == ("fp32", True)
+    assert mf.resolve_precision_and_ensemble(shipped, "paper", None, False) == ("int8", False)
+    # The small models ship no ensemble.
+    assert mf.resolve_precision_and_ensemble(shipped, "small", None, None)[1] is False
+    for name in ("actp_encode.onnx", "actp_rollout_slip.onnx"):
+        shutil.copy(shipped / name, tmp_path / name)
+    assert mf.resolve_precision_and_ensemble(tmp_path, "paper", None, None) == ("fp32", False)

@@ -153,13 +153,14 @@ def test_interrupted_collection_resumes_to_identical_contents(
 
 
 def test_resume_with_other_settings_is_refused(reference_file: Path) -> None:
-    with pytest.raises(CollectError, match="different settings"):
+    # The message names what differs, not both manifests whole.
+    with pytest.raises(CollectError, match="other settings: seed 11 then, 99 now; resume"):
         collect(4, reference_file, OBJS, seed=99, workers=1, progress=False)
-    with pytest.raises(CollectError, match="different settings"):
+    with pytest.raises(CollectError, match="other settings: objects"):
         collect(4, reference_file, OBJS[:1], seed=11, workers=1, progress=False)
     # Sensor noise (any environment setting, not only the rates) is part of the check.
     noisy = EnvConfig(tactile=TactileConfig(noise_std=1.0))
-    with pytest.raises(CollectError, match="different settings"):
+    with pytest.raises(CollectError, match=r"other settings: env_config\.tactile\.noise_std"):
         collect(4, reference_file, OBJS, seed=11, workers=1, config=noisy, progress=False)
 
 
@@ -185,8 +186,10 @@ def test_a_file_without_recorded_environment_is_not_resumed(
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [
-        ({"trials": 0}, "trials must be a positive integer"),
-        ({"trials": 2.5}, "trials must be a positive integer"),
+        ({"trials": 0}, r"trials must be an integer in \[1, 1,000,000\]"),
+        ({"trials": 2.5}, "trials must be an integer in"),
+        # refused at once, not after minutes of planning trials that would take years
+        ({"trials": 10**12}, "trials must be an integer in .*, got 1000000000000"),
         ({"seed": -3}, "seed must be a non-negative integer"),
         ({"workers": 0}, "workers must be a positive integer"),
         ({"objects": []}, "at least one object"),

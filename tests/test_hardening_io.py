@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from cli_checks import one_line_error
 from slipmpc import result_files as rf
 from slipmpc.cli import main
 from slipmpc.result_files import OutputPathError, check_output, check_output_dir, write_json
@@ -26,15 +27,6 @@ from slipmpc.result_files import OutputPathError, check_output, check_output_dir
 ROOT = os.geteuid() == 0
 SHORT = ["--start", "0.4,-0.3,0.3", "--goal", "0.35,-0.19,0.3"]
 RUN = ["run", "--controller", "open-loop", "--object", "Domino", *SHORT]
-
-
-def one_line_error(err: str, command: str) -> str:
-    """The last line of stderr, checked to be the CLI's one-line error (no traceback)."""
-    assert "Traceback" not in err, err
-    lines = err.strip().splitlines()
-    assert lines, "no error message"
-    assert lines[-1].startswith(f"slipmpc {command}: error: "), err
-    return lines[-1]
 
 
 def forbid(monkeypatch: pytest.MonkeyPatch, target: object, name: str, why: str) -> None:
@@ -191,8 +183,8 @@ def test_check_output_says_what_is_wrong(tmp_path: Path, monkeypatch: pytest.Mon
 @pytest.mark.parametrize(
     ("flag", "value", "needle"),
     [
-        ("--json", ".", "is a directory"),
-        ("--plot", ".", "is a directory"),
+        ("--json", "outdir", "is a directory"),  # ("." and "outdir/" are refused by argparse)
+        ("--plot", "outdir", "is a directory"),
         ("--json", "blocker/r.json", "a file is in the way of its directory"),
         ("--plot", "r.pdfx", "unknown format 'pdfx'"),
     ],
@@ -210,6 +202,7 @@ def test_run_checks_its_outputs_before_the_trial(
     forbid(monkeypatch, runner, "run_trial", "the trial ran before the output was checked")
     monkeypatch.chdir(tmp_path)
     (tmp_path / "blocker").write_text("x")
+    (tmp_path / "outdir").mkdir()
     assert main([*RUN, flag, value]) == 2
     assert needle in one_line_error(capsys.readouterr().err, "run")
 
@@ -400,7 +393,7 @@ def test_the_api_checks_poses_too() -> None:
     env = SlipEnv()
     with pytest.raises(EnvError, match="is not reachable with the hand pointing down"):
         env.reset("Domino", start=(0.05, 0.0, 0.3), reference=[[0.0] * 6])
-    with pytest.raises(EnvError, match=r"call reset\(\) before step\(\)"):
+    with pytest.raises(EnvError, match=r"the last reset\(\) failed \(the start pose .*again"):
         env.step([0.0] * 6)  # not on the half set-up world the failed reset left
 
 

@@ -9,6 +9,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -120,3 +121,44 @@ def _parent_is_me(pid: int) -> bool:
     except OSError:
         return False
     return int(stat[3]) == os.getpid()
+
+
+def test_a_run_that_ends_without_arriving_exits_3(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from slipmpc.control import factory
+    from slipmpc.control.interface import Action
+
+    real = factory.make_controller
+
+    class StandStill:
+        """Open loop that never moves: the step limit runs out before the goal."""
+
+        def __init__(self, inner: Any) -> None:
+            self.inner = inner
+
+        def __getattr__(self, name: str) -> Any:
+            return getattr(self.inner, name)
+
+        def act(self, history: Any) -> Action:
+            action = self.inner.act(history)
+            return Action(0.0 * action.twist, action.force, action.info)
+
+    monkeypatch.setattr(factory, "make_controller", lambda *a, **k: StandStill(real(*a, **k)))
+    out = tmp_path / "run.json"
+    assert main(["robot", "--controller", "open-loop", *SHORT, "--json", str(out)]) == 3
+    assert "done after" in capsys.readouterr().out
+    assert json.loads(out.read_text())["stop_reason"] == "done"
+
+
+def test_model_options_for_open_loop_and_a_bad_replay_are_refused_before_anything_loads(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    argv = ["robot", "--controller", "open-loop", *SHORT, "--models-dir", str(tmp_path)]
+    assert main(argv) == 2
+    assert "which open-loop does not use" in capsys.readouterr().err
+    missing = tmp_path / "none.h5"
+    assert main(["robot", "--backend", "franky-sim", "--tactile-replay", str(missing)]) == 2
+    err = capsys.readouterr().err
+    assert "none.h5" in err
+    assert "running" not in err  # refused before the models load and the arm is started

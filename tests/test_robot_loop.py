@@ -163,17 +163,19 @@ def test_task_matches_the_runners_trial() -> None:
 
 
 def test_pacer_keeps_the_period_and_counts_an_overrun() -> None:
-    p = Pacer(0.01)
+    # The robot loop's 50 ms period: long beside a busy host's scheduling delays (a 10 ms
+    # period here counted an overrun when the other core's jobs held this one).
+    p = Pacer(0.05)
     wakes = [p.start()]
-    for _ in range(10):
+    for _ in range(6):
         wakes.append(p.wait())
     periods = np.diff(wakes)
-    assert abs(float(np.median(periods)) - 0.01) < 1e-3
+    assert abs(float(np.median(periods)) - 0.05) < 5e-3
     assert p.overruns == 0
-    time.sleep(0.025)  # a step that takes 2.5 periods
+    time.sleep(0.125)  # a step that takes 2.5 periods
     late = p.wait()
     assert p.overruns == 1
-    assert p.wait() - late == pytest.approx(0.01, abs=2e-3)  # re-anchored, no burst
+    assert p.wait() - late == pytest.approx(0.05, abs=1e-2)  # re-anchored, no burst
     with pytest.raises(ValueError, match="period"):
         Pacer(0.0)
 

@@ -214,6 +214,7 @@ class _Settings(TypedDict, total=False):
     uncertainty: float
     min_risk_reduction: float
     gentle_bends: bool
+    hasten: bool
     n_basis: int
     horizon: int
     width: float
@@ -291,7 +292,13 @@ class OptimiserConfig:
         horizon and since the last step (+25 % for the arm's tracking error, at least a fifth
         of the bounds), so that neither a bend nor the return to the reference after one
         accelerates the hand, and loads the grasp, much harder than the plan would (default
-        False; ``ReactiveTrajectoryController.from_pretrained`` turns it on)."""
+        True)."""
+    @property
+    def hasten(self) -> bool:
+        """Whether a bend may make the hand faster than the reference (default False: every
+        candidate's linear speed is capped at the reference's, step by step, before the
+        projection onto the bounds, so that bends change the plan's timing by slowing it only
+        and do not carry the hand ahead of the plan, past where it stops)."""
     @property
     def n_basis(self) -> int:
         """Basis functions n (default 3)."""

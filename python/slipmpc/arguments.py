@@ -1,9 +1,11 @@
-"""Argument types shared by the command lines (``slipmpc`` and its ``robot`` subcommand)."""
+"""Argument types shared by the command lines (``slipmpc``, its ``robot`` subcommand and the
+model commands)."""
 
 from __future__ import annotations
 
 import argparse
 import math
+from pathlib import Path
 
 
 def position(text: str) -> tuple[float, float, float]:
@@ -20,6 +22,64 @@ def position(text: str) -> tuple[float, float, float]:
             f"expected three finite numbers 'x,y,z' in metres (e.g. 0.4,-0.3,0.3), got {text!r}"
         )
     return (vals[0], vals[1], vals[2])
+
+
+def _integer(text: str, low: int, expected: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected {expected}, got {text!r}") from None
+    if v < low:
+        raise argparse.ArgumentTypeError(f"expected {expected}, got {v}")
+    return v
+
+
+def positive_int(text: str) -> int:
+    """An integer ≥ 1 (argparse type)."""
+    return _integer(text, 1, "a positive integer")
+
+
+def nonneg_int(text: str) -> int:
+    """An integer ≥ 0 (argparse type)."""
+    return _integer(text, 0, "an integer >= 0")
+
+
+def unit_interval(text: str) -> float:
+    """A number in (0, 1]: a probability threshold, a dynamics factor (argparse type)."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number in (0, 1], got {text!r}") from None
+    if not 0.0 < v <= 1.0:  # NaN fails this too
+        raise argparse.ArgumentTypeError(f"expected a number in (0, 1], got {v}")
+    return v
+
+
+def path(text: str) -> Path:
+    """A path that is not empty (argparse type): ``Path("")`` would be the current directory."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("expected a path, got an empty one ('.' for here)")
+    return Path(text)
+
+
+def file_path(text: str) -> Path:
+    """A path to a file (argparse type): not empty, and not ending in a separator, which
+    ``Path`` drops (``plots/`` would be written as a file named ``plots``)."""
+    if text.endswith(("/", "\\")) or text.rstrip("/\\") in ("", ".", ".."):
+        raise argparse.ArgumentTypeError(
+            f"expected the path of a file (e.g. plots/trial.png), got {text!r}"
+        )
+    return path(text)
+
+
+def name_list(text: str, flag: str) -> list[str]:
+    """The names of a comma-separated option (``TM-1,TM-2``), stripped; ValueError on an empty
+    list or an empty name in it (``TM-1,,TM-3``: a name left out by mistake, not dropped)."""
+    items = [t.strip() for t in text.split(",")]
+    if not all(items):
+        what = "names nothing" if not any(items) else f"has an empty name in {text!r}"
+        raise ValueError(f"{flag} {what}; give names separated by single commas")
+    return items
 
 
 def check_ensemble_flag(ensemble: bool | None, controller: str) -> None:

@@ -18,7 +18,8 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from slipmpc.arguments import position
+from slipmpc.arguments import file_path, name_list, nonneg_int, position, positive_int
+from slipmpc.arguments import path as arg_path
 from slipmpc.model_files import DEFAULT_VARIANT, PRECISIONS, VARIANTS
 from slipmpc.result_files import write_json
 
@@ -70,9 +71,10 @@ def _check_outputs(args: argparse.Namespace) -> None:
     from slipmpc.result_files import check_distinct, check_output
 
     outputs: list[tuple[str, Path]] = []
+    checked: list[tuple[str, Path, bool]] = []
     for attr, flag, figure in _OUTPUT_FILES:
         if getattr(args, attr, None) is not None:
-            check_output(getattr(args, attr), flag, figure=figure)
+            checked.append((flag, Path(getattr(args, attr)), figure))
             outputs.append((flag, Path(getattr(args, attr))))
     if getattr(args, "video", None) is not None:
         outputs.append(("--video", Path(args.video)))
@@ -90,7 +92,9 @@ def _check_outputs(args: argparse.Namespace) -> None:
         value = getattr(args, attr, None)
         if isinstance(value, str) and value.lower().endswith(".toml"):
             inputs.append((flag, Path(value)))
-    check_distinct(outputs, inputs)
+    check_distinct(outputs, inputs)  # first: "the same file as the input" says the most
+    for flag, path, figure in checked:
+        check_output(path, flag, figure=figure)
 
 
 def _cmd_collect(args: argparse.Namespace) -> int:
@@ -112,11 +116,14 @@ def _cmd_collect(args: argparse.Namespace) -> int:
             backend=backend,
         )
     except KeyboardInterrupt as exc:
-        print(
-            f"\ninterrupted: finished trials are kept in {parts_dir(args.out)}; rerun the same "
-            "command to resume",
-            file=sys.stderr,
-        )
+        parts = parts_dir(args.out)
+        if any(parts.glob("trial_*.h5")):
+            kept = f"finished trials are kept in {parts}; rerun the same command to resume"
+        elif not parts.exists() and Path(args.out).is_file():
+            kept = f"{args.out} holds every trial written (nothing is left to merge)"
+        else:
+            kept = "no trial had finished, nothing was written"
+        print(f"\ninterrupted: {kept}", file=sys.stderr)
         return _interrupt_status(exc)
     print(
         f"{res.path}: {res.n_trials} trials ({res.n_new} new) in {res.wall_time:.1f} s",
@@ -146,7 +153,7 @@ def _add_sweep_options(p: argparse.ArgumentParser) -> None:
         "friction, safe_force: factors; com_x, com_z: m; gain: factor; drift: N/s; "
         "latency: s), 'default', or a .toml file (docs/simulation.md)",
     )
-    p.add_argument("--randomise-seed", type=_nonneg_int, default=None, help="its seed (0)")
+    p.add_argument("--randomise-seed", type=nonneg_int, default=None, help="its seed (0)")
     p.add_argument(
         "--backend",
         choices=("process", "ray"),
@@ -312,13 +319,21 @@ def _cmd_experiment(args: argparse.Namespace) -> int:
     if args.motions is not None or args.profiles is not None:
         from slipmpc.eval.runner import normalise_motion, normalise_profile
 
-        def names(text: str | None, check: Callable[[str], str]) -> tuple[str, ...] | None:
-            return None if text is None else tuple(check(t) for t in text.split(",") if t)
+        def names(
+            text: str | None, flag: str, check: Callable[[str], str]
+        ) -> tuple[str, ...] | None:
+            if text is None:
+                return None
+            chosen = tuple(check(t) for t in name_list(text, flag))
+            twice = sorted({c for c in chosen if chosen.count(c) > 1})
+            if twice:  # a table would list its rows twice and count its trials double
+                raise ValueError(f"{flag} names {', '.join(twice)} more than once in {text!r}")
+            return chosen
 
         cfg = replace(
             cfg,
-            motions=names(args.motions, normalise_motion),
-            profiles=names(args.profiles, normalise_profile),
+            motions=names(args.motions, "--motions", normalise_motion),
+            profiles=names(args.profiles, "--profiles", normalise_profile),
         )
     if args.controllers is not None:
         from slipmpc.control.factory import check_controller
@@ -328,9 +343,7 @@ def _cmd_experiment(args: argparse.Namespace) -> int:
                 "--controllers chooses the grids of `experiment tune`; the tables run "
                 "every controller"
             )
-        chosen = tuple(check_controller(c) for c in args.controllers.split(",") if c.strip())
-        if not chosen:
-            raise ValueError("--controllers names no controller; give e.g. reactive-traj,proactive")
+        chosen = tuple(check_controller(c) for c in name_list(args.controllers, "--controllers"))
         cfg = replace(cfg, controllers=chosen)
     if args.videos:
         from slipmpc.eval.videos import VIDEO_DIR
@@ -389,26 +402,6 @@ def _delegate(entry: str) -> Handler:
     return handler
 
 
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {v}")
-    return v
-
-
-def _nonneg_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {v}")
-    return v
-
-
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every subcommand."""
     ap = argparse.ArgumentParser(
@@ -425,22 +418,22 @@ def build_parser() -> argparse.ArgumentParser:
         "the MuJoCo world and write one HDF5 file, one group per trial. Interrupted runs "
         "resume when the same command is run again.",
     )
-    p.add_argument("--trials", type=_positive_int, required=True, help="number of trials")
-    p.add_argument("--out", type=Path, required=True, help="output file (.h5)")
+    p.add_argument("--trials", type=positive_int, required=True, help="number of trials")
+    p.add_argument("--out", type=arg_path, required=True, help="output file (.h5)")
     p.add_argument(
         "--objects",
         default="train",
         help="train | test | all | comma-separated object names | a .toml file of user "
         "objects (default: train)",
     )
-    p.add_argument("--seed", type=_nonneg_int, default=0, help="collection seed (default 0)")
+    p.add_argument("--seed", type=nonneg_int, default=0, help="collection seed (default 0)")
     p.add_argument(
         "--workers",
-        type=_positive_int,
+        type=positive_int,
         default=os.cpu_count() or 1,
         help="parallel processes (default: number of cores)",
     )
-    p.add_argument("--stats-json", type=Path, default=None, help="also write statistics here")
+    p.add_argument("--stats-json", type=file_path, default=None, help="also write statistics here")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_sweep_options(p)
     p.set_defaults(handler=_cmd_collect)
@@ -474,10 +467,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--object", default="Domino", help="object name or .toml (default Domino)")
     p.add_argument("--motion", default="TM-3", help="TM-1 | TM-2 | TM-3 (default TM-3)")
     p.add_argument("--profile", default="cubic", help="velocity profile (default cubic)")
-    p.add_argument("--seed", type=_nonneg_int, default=0, help="sensor-noise seed (default 0)")
-    p.add_argument("--plot", type=Path, default=Path("slipmpc_demo.png"), help="figure path")
-    p.add_argument("--json", type=Path, default=None, help="also write all logs as JSON here")
-    p.add_argument("--models-dir", type=Path, default=None, help=models_help)
+    p.add_argument("--seed", type=nonneg_int, default=0, help="sensor-noise seed (default 0)")
+    p.add_argument("--plot", type=file_path, default=Path("slipmpc_demo.png"), help="figure path")
+    p.add_argument("--json", type=file_path, default=None, help="also write all logs as JSON here")
+    p.add_argument("--models-dir", type=arg_path, default=None, help=models_help)
     p.add_argument("--variant", choices=VARIANTS, default=DEFAULT_VARIANT, help=variant_help)
     p.add_argument("--precision", choices=PRECISIONS, default=None, help=precision_help)
     p.add_argument("--ensemble", action=argparse.BooleanOptionalAction, help=ensemble_help)
@@ -497,12 +490,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--start", type=position, default=None, help="TCP start x,y,z in m")
     p.add_argument("--goal", type=position, default=None, help="TCP goal x,y,z in m")
-    p.add_argument("--seed", type=_nonneg_int, default=0, help="sensor-noise seed (default 0)")
-    p.add_argument("--json", type=Path, default=None, help="write metrics + series here")
+    p.add_argument("--seed", type=nonneg_int, default=0, help="sensor-noise seed (default 0)")
+    p.add_argument("--json", type=file_path, default=None, help="write metrics + series here")
     p.add_argument("--tactile", action="store_true", help="include the tactile frames in JSON")
-    p.add_argument("--plot", type=Path, default=None, help="save a figure of the trial here")
-    p.add_argument("--video", type=Path, default=None, help=video_help)
-    p.add_argument("--models-dir", type=Path, default=None, help=models_help)
+    p.add_argument("--plot", type=file_path, default=None, help="save a figure of the trial here")
+    p.add_argument("--video", type=file_path, default=None, help=video_help)
+    p.add_argument("--models-dir", type=arg_path, default=None, help=models_help)
     p.add_argument("--variant", choices=VARIANTS, default=DEFAULT_VARIANT, help=variant_help)
     p.add_argument("--precision", choices=PRECISIONS, default=None, help=precision_help)
     p.add_argument("--ensemble", action=argparse.BooleanOptionalAction, help=ensemble_help)
@@ -519,9 +512,9 @@ def build_parser() -> argparse.ArgumentParser:
         "objects.",
     )
     p.add_argument("name", metavar="NAME", choices=EXPERIMENTS, help=" | ".join(EXPERIMENTS))
-    p.add_argument("--out", type=Path, required=True, help="output directory")
-    p.add_argument("--repeats", type=_positive_int, default=None, help="repeats per condition")
-    p.add_argument("--workers", type=_positive_int, default=os.cpu_count() or 1, help="processes")
+    p.add_argument("--out", type=arg_path, required=True, help="output directory")
+    p.add_argument("--repeats", type=positive_int, default=None, help="repeats per condition")
+    p.add_argument("--workers", type=positive_int, default=os.cpu_count() or 1, help="processes")
     p.add_argument("--objects", default=None, help="override the objects (names, train, test)")
     p.add_argument("--motions", default=None, help="override the motions, e.g. TM-2,TM-3")
     p.add_argument("--profiles", default=None, help="override the profiles, e.g. quintic")
@@ -530,13 +523,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="tune only: the controllers whose grids run, e.g. reactive-traj (default: all)",
     )
-    p.add_argument("--models-dir", type=Path, default=None, help=models_help)
+    p.add_argument("--models-dir", type=arg_path, default=None, help=models_help)
     p.add_argument("--variant", choices=VARIANTS, default=DEFAULT_VARIANT, help=variant_help)
     p.add_argument("--precision", choices=PRECISIONS, default=None, help=precision_help)
     p.add_argument("--ensemble", action=argparse.BooleanOptionalAction, help=ensemble_help)
     p.add_argument(
         "--videos",
-        type=_nonneg_int,
+        type=nonneg_int,
         default=0,
         metavar="N",
         help="render the first N trials into OUT/videos/ (MP4, 640x480, 20 fps; default 0)",
@@ -553,7 +546,7 @@ def build_parser() -> argparse.ArgumentParser:
         "motions, Cartesian tracking of every built-in motion, the gripper's step response, "
         "simulation speed.",
     )
-    p.add_argument("--out", type=Path, required=True, help="output directory")
+    p.add_argument("--out", type=arg_path, required=True, help="output directory")
     p.add_argument("--objects", default="all", help="objects of the lead-time runs (default: all)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(handler=_cmd_sim_check)

@@ -230,7 +230,8 @@ class CarryEnv(gym.Env[dict[str, Any], NDArray[Any]]):
             fields drawn over the scene) or None.
         objects: the objects a reset draws from when ``options`` names none: ``train``,
             ``test``, ``all``, comma-separated names, or a sequence of names/specs.
-        motions, profiles: what a reset draws from (``TM-1``… and ``trapezoid``…).
+        motions, profiles: what a reset draws from (``TM-1``… and ``trapezoid``…): one name,
+            or a sequence of names.
         gripper: ``franka`` (constant grasp force; twist action [6]) or ``mhz2`` (force
             controlled; action [7], the last the grip force in N per finger).
         rate_limit: limit the twist's change to the Panda's acceleration and jerk limits
@@ -252,8 +253,8 @@ class CarryEnv(gym.Env[dict[str, Any], NDArray[Any]]):
         self,
         render_mode: str | None = None,
         objects: str | tuple[str | ObjectSpec, ...] | list[str | ObjectSpec] = "train",
-        motions: tuple[str, ...] | list[str] = MOTIONS,
-        profiles: tuple[str, ...] | list[str] = PROFILES,
+        motions: str | tuple[str, ...] | list[str] = MOTIONS,
+        profiles: str | tuple[str, ...] | list[str] = PROFILES,
         gripper: str = "franka",
         rate_limit: bool = True,
         reward: RewardWeights | None = None,
@@ -271,11 +272,23 @@ class CarryEnv(gym.Env[dict[str, Any], NDArray[Any]]):
             self.objects = tuple(o if isinstance(o, ObjectSpec) else get_object(o) for o in objects)
         if not self.objects:
             raise ValueError("objects must name at least one object")
-        self.motions = tuple(normalise_motion(m) for m in motions)
-        self.profiles = tuple(normalise_profile(p) for p in profiles)
+        # One name is a one-name list, not its characters ("TM-1" → ("TM-1",)).
+        self.motions = tuple(
+            normalise_motion(m) for m in ((motions,) if isinstance(motions, str) else motions)
+        )
+        self.profiles = tuple(
+            normalise_profile(p) for p in ((profiles,) if isinstance(profiles, str) else profiles)
+        )
         if not self.motions or not self.profiles:
             raise ValueError("motions and profiles must each name at least one")
         self.gripper = gripper
+        if reward is not None and not isinstance(reward, RewardWeights):
+            raise TypeError(
+                f"reward must be a RewardWeights (slipmpc.gym.RewardWeights(progress=..., ...)), "
+                f"got {type(reward).__name__}"
+            )
+        if not isinstance(rate_limit, (bool, np.bool_)):
+            raise TypeError(f"rate_limit must be True or False, got {rate_limit!r}")
         self.reward_weights = reward or RewardWeights()
         self.render_config = render_config or RenderConfig()
         self.sim = SlipEnv(env_config)
@@ -401,7 +414,12 @@ class CarryEnv(gym.Env[dict[str, Any], NDArray[Any]]):
             raise gym.error.ResetNeeded("the episode is over (or never started): call reset()")
         space = self.action_space
         assert isinstance(space, spaces.Box)
-        a = np.asarray(action, dtype=np.float64)
+        raw = np.asarray(action)
+        if raw.dtype.kind not in "iuf":  # complex, bool, strings: no silent cast to a twist
+            raise ValueError(
+                f"action must be {space.shape[0]} finite real numbers, got dtype {raw.dtype}"
+            )
+        a = raw.astype(np.float64)
         if a.shape != space.shape or not np.all(np.isfinite(a)):
             raise ValueError(f"action must be {space.shape[0]} finite numbers, got {action!r}")
         a = np.clip(a, space.low, space.high)

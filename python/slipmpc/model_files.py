@@ -173,8 +173,19 @@ def default_models_dir() -> Path:
 
 
 def models_dir_or_default(models_dir: str | Path | None) -> Path:
-    """``models_dir`` as a path, or the shipped models' directory for None."""
-    return default_models_dir() if models_dir is None else Path(models_dir)
+    """``models_dir`` as a path, or the shipped models' directory for None.
+
+    Raises:
+        ModelFileError: an empty string (which ``Path`` would take for the current directory).
+    """
+    if models_dir is None:
+        return default_models_dir()
+    if isinstance(models_dir, str) and not models_dir.strip():
+        raise ModelFileError(
+            "models_dir is empty; give a directory ('.' for this one), or None for the shipped "
+            "models"
+        )
+    return Path(models_dir)
 
 
 def controller_files(root: Path, variant: str = DEFAULT_VARIANT) -> tuple[str, Path, Path]:
@@ -198,13 +209,17 @@ def controller_files(root: Path, variant: str = DEFAULT_VARIANT) -> tuple[str, P
     )
 
 
+def _holds(root: Path, variant: str, *kinds: str) -> bool:
+    """Whether ``root`` holds the graph of every one of ``kinds`` for ``variant``."""
+    return all((root / file_name(k, variant)).is_file() for k in kinds)
+
+
 def default_precision(root: Path, variant: str = DEFAULT_VARIANT) -> str:
     """The proactive controller's rollout precision when none is asked for: ``"int8"`` when
     ``root`` holds the variant's int8 rollout graph beside its split graphs (the shipped
     paper-size models), else ``"fp32"``. In closed loop int8 costs nothing measurable and halves
     a full optimisation (docs/performance.md)."""
-    split = all((root / file_name(k, variant)).is_file() for k in SPLIT_KINDS)
-    return "int8" if split and (root / file_name(INT8_KIND, variant)).is_file() else "fp32"
+    return "int8" if _holds(root, variant, *SPLIT_KINDS, INT8_KIND) else "fp32"
 
 
 def default_ensemble(root: Path, variant: str = DEFAULT_VARIANT, precision: str = "fp32") -> bool:
@@ -213,9 +228,21 @@ def default_ensemble(root: Path, variant: str = DEFAULT_VARIANT, precision: str 
     ``precision`` (the shipped paper-size models). On the training objects the ensemble's
     bound turns the objects less than the single classifier at the same slip
     (docs/results/tuning/)."""
-    split = all((root / file_name(k, variant)).is_file() for k in SPLIT_KINDS)
     kind = ENSEMBLE_KIND if precision == "fp32" else ENSEMBLE_INT8_KIND
-    return split and (root / file_name(kind, variant)).is_file()
+    return _holds(root, variant, *SPLIT_KINDS, kind)
+
+
+def resolve_precision_and_ensemble(
+    root: Path, variant: str, precision: str | None, ensemble: bool | None
+) -> tuple[str, bool]:
+    """The rollout precision and whether plans are scored by the slip ensemble, as a proactive
+    controller over ``root`` runs them: the given ones, or where None
+    :func:`default_precision` and :func:`default_ensemble` (in that precision)."""
+    if precision is None:
+        precision = default_precision(root, variant)
+    if ensemble is None:
+        ensemble = default_ensemble(root, variant, precision)
+    return precision, ensemble
 
 
 def int8_rollout(root: Path, variant: str = DEFAULT_VARIANT) -> Path:
@@ -529,6 +556,7 @@ __all__ = [
     "models_dir_or_default",
     "read_metadata",
     "read_model",
+    "resolve_precision_and_ensemble",
     "run",
     "run_batched",
     "slip_threshold",

@@ -21,6 +21,12 @@ Where the bytes go
 written (a directory given as a file, a missing or unwritable directory, a file in the way, a
 figure format matplotlib does not write), so that a long run is not lost at its end.
 
+:func:`check_output`, which the command line runs on its result-file options (``--json``,
+``--plot``, ``--stats-json``; ``evaluate-models``' and ``quantize``'s reports) before the work,
+also refuses an existing data set, model or object file (:data:`INPUT_SUFFIXES`: ``.h5``,
+``.onnx``, ``.toml``, …), so that a report is never written over what it was made from;
+:func:`write_bytes` itself writes wherever it is told.
+
 JSON is strict: non-finite floats (a ratio over zero trials, a NaN mean) are written as
 ``null``, since ``NaN`` is not JSON and other readers (``JSON.parse``, ``jq``) reject it; numpy
 scalars and arrays become plain numbers and lists.
@@ -84,7 +90,10 @@ def file_kind(mode: int) -> str:
     return "not a regular file"
 
 
-def _stat(path: Path, what: str) -> os.stat_result | None:
+DIRECTORY_ALLOWED = "a directory (created if missing)"
+
+
+def _stat(path: Path, what: str, allowed: str = ALLOWED) -> os.stat_result | None:
     """``os.stat`` (links followed); None when nothing is there."""
     try:
         return os.stat(path)
@@ -92,10 +101,10 @@ def _stat(path: Path, what: str) -> os.stat_result | None:
         return None
     except NotADirectoryError:
         raise OutputPathError(
-            f"{what} {str(path)!r}: a file is in the way of its directory; give {ALLOWED}"
+            f"{what} {str(path)!r}: a file is in the way of its directory; give {allowed}"
         ) from None
     except OSError as exc:  # a symlink loop, a name too long, a directory we may not search
-        raise OutputPathError(f"{what} {str(path)!r}: {exc.strerror}; give {ALLOWED}") from None
+        raise OutputPathError(f"{what} {str(path)!r}: {exc.strerror}; give {allowed}") from None
 
 
 def _streamed(st: os.stat_result) -> bool:
@@ -110,11 +119,14 @@ def _refuse_kind(path: Path, st: os.stat_result, what: str) -> None:
         )
 
 
-def _nearest_dir(path: Path, what: str) -> Path:
-    """The nearest existing ancestor of ``path``, which must be a directory we may write in."""
-    p = path.parent
+def _nearest_dir(path: Path, what: str, directory: bool = False) -> Path:
+    """The nearest existing ancestor of where ``path`` goes (its parent for a file, itself for
+    a ``directory``), which must be a directory we may create files in."""
+    allowed = DIRECTORY_ALLOWED if directory else ALLOWED
+    wanted = path if directory else path.parent
+    p = wanted
     while True:
-        st = _stat(p, what)
+        st = _stat(p, what, allowed)
         if st is not None:
             break
         if p == p.parent:
@@ -123,14 +135,24 @@ def _nearest_dir(path: Path, what: str) -> Path:
     if st is None or not stat.S_ISDIR(st.st_mode):
         raise OutputPathError(
             f"{what} {str(path)!r}: {str(p)!r} is in the way of its directory, and is not a "
-            f"directory; give {ALLOWED}"
+            f"directory; give {allowed}"
         )
+    missing = "" if p == wanted else f" (to create {str(wanted)!r} in)"
     if not os.access(p, os.W_OK | os.X_OK):
-        missing = "" if p == path.parent else f" (to create {str(path.parent)!r} in)"
         raise OutputPathError(
             f"{what} {str(path)!r}: the directory {str(p)!r} is not writable{missing}; give "
-            f"{ALLOWED}"
+            f"{allowed}"
         )
+    # os.access answers yes to root everywhere, also in /sys and /proc: try it.
+    try:
+        fd, probe = _create_partial(p / ".slipmpc-check")
+    except OSError as exc:
+        raise OutputPathError(
+            f"{what} {str(path)!r}: cannot create files in {str(p)!r}{missing}: "
+            f"{exc.strerror}; give {allowed}"
+        ) from None
+    os.close(fd)
+    probe.unlink(missing_ok=True)
     return p
 
 
@@ -151,6 +173,11 @@ def figure_format(path: str | Path) -> str:
     return suffix
 
 
+INPUT_SUFFIXES: tuple[str, ...] = (".h5", ".hdf5", ".onnx", ".toml", ".pt", ".npz", ".npy")
+"""Suffixes of the files results are made from (data sets, models, object files, weights):
+:func:`check_output` does not let a result be written over an existing one."""
+
+
 def check_output(path: str | Path, what: str = "output", figure: bool = False) -> Path:
     """Check, before the work, that ``path`` can be written by :func:`write_bytes`.
 
@@ -160,9 +187,10 @@ def check_output(path: str | Path, what: str = "output", figure: bool = False) -
         figure: also check that its suffix is a figure format.
 
     Raises:
-        OutputPathError: a directory, block device or socket; a file in the way of its
-            directory; a directory that does not exist and cannot be created, or is not
-            writable; an unknown figure format. The message says what is allowed.
+        OutputPathError: a directory, block device or socket; an existing data, model or
+            object file (:data:`INPUT_SUFFIXES`); a file in the way of its directory; a
+            directory that does not exist and cannot be created, or is not writable; an
+            unknown figure format. The message says what is allowed.
     """
     p = Path(path)
     if figure:
@@ -175,6 +203,11 @@ def check_output(path: str | Path, what: str = "output", figure: bool = False) -
         _nearest_dir(Path(os.path.realpath(p)), what)
         return p
     _refuse_kind(p, st, what)
+    if stat.S_ISREG(st.st_mode) and p.suffix.lower() in INPUT_SUFFIXES:
+        raise OutputPathError(
+            f"{what} {str(p)!r} is an existing {p.suffix} file (data, models, objects or "
+            "settings), which a result would replace; give another path"
+        )
     if not os.access(p, os.W_OK):
         raise OutputPathError(f"{what} {str(p)!r} is not writable; give {ALLOWED}")
     return p
@@ -224,10 +257,12 @@ def check_output_dir(path: str | Path, what: str = "out") -> Path:
         OutputPathError: ``path`` exists and is not a directory, or is not writable, or cannot
             be created.
     """
+    if str(path) == "":
+        raise OutputPathError(f"{what}: an empty path; give a directory ('.' for this one)")
     p = Path(path)
-    st = _stat(p, what)
+    st = _stat(p, what, DIRECTORY_ALLOWED)
     if st is None:
-        _nearest_dir(Path(os.path.realpath(p)) / "x", what)
+        _nearest_dir(Path(os.path.realpath(p)), what, directory=True)
         return p
     if not stat.S_ISDIR(st.st_mode):
         raise OutputPathError(
@@ -306,9 +341,9 @@ def write_bytes(path: str | Path, data: bytes) -> Path:
             ) from None
     try:
         fd, partial = _create_partial(target)
-    except PermissionError as exc:
-        if st is not None:  # a writable file in a directory we may not create files in
-            _write_in_place(target, data)
+    except OSError as exc:
+        if st is not None and isinstance(exc, PermissionError):
+            _write_in_place(target, data)  # a writable file in a directory we may not create in
             return path
         raise OutputPathError(
             f"output {str(path)!r}: cannot create a file in {str(target.parent)!r} "
@@ -373,6 +408,7 @@ def write_json(path: str | Path, payload: Any, indent: int = 1) -> Path:
 
 __all__ = [
     "FIGURE_FORMATS",
+    "INPUT_SUFFIXES",
     "OutputPathError",
     "check_distinct",
     "check_output",

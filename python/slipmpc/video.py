@@ -34,6 +34,7 @@ from slipmpc.control.interface import StepInfo
 from slipmpc.result_files import file_kind
 from slipmpc.sim.env import SlipEnv
 from slipmpc.sim.render import OverlayText, RenderConfig, SceneRenderer, TactileOverlay
+from slipmpc.sim.values import is_real
 
 VIDEO_FORMATS: tuple[str, ...] = (".mp4", ".gif")
 """The extensions a video may have."""
@@ -149,6 +150,16 @@ class _Finishes:
             self.abort()
 
 
+MAX_SIDE = 8192
+"""Largest width or height of a video, pixels (H.264's level 6.2 limit)."""
+
+
+def _gif_rate(fps: float) -> bool:
+    """Whether a GIF can play at ``fps``: a delay of a whole number of hundredths of a second."""
+    n = 100.0 / fps
+    return n >= 1.0 - 1e-9 and abs(n - round(n)) < 1e-6 * max(n, 1.0)
+
+
 class VideoWriter(_Finishes):
     """Frames in, a video file out (written atomically on :meth:`close`).
 
@@ -156,18 +167,40 @@ class VideoWriter(_Finishes):
         path: ``.mp4`` or ``.gif`` (checked by :func:`check_video_path`).
         fps: frames per second (for a trial, the control rate: a frame per step).
         size: (width, height) in pixels of every frame; even numbers for MP4.
-        quality: MP4 quality 0..10 (ffmpeg's scale through imageio-ffmpeg; 10 is best).
+        quality: MP4 quality in (0, 10] (ffmpeg's scale through imageio-ffmpeg; 10 is best).
+
+    Raises:
+        VideoError: a bad path, frame rate (a GIF plays at 100/n fps only), size or quality.
     """
 
     def __init__(
         self, path: str | Path, fps: float, size: tuple[int, int], quality: float = 7.0
     ) -> None:
         self.path = check_video_path(path)
-        if not (math.isfinite(fps) and 0.0 < fps <= 1000.0):
+        gif = self.path.suffix.lower() == ".gif"
+        if not (is_real(fps) and math.isfinite(fps) and 0.0 < fps <= 1000.0):
             raise VideoError(f"fps must be a number in (0, 1000], got {fps!r}")
+        if gif and not _gif_rate(float(fps)):
+            raise VideoError(
+                "a GIF's frame delay is a whole number of hundredths of a second, so it plays at "
+                f"100/n fps (50, 33.3, 25, 20, 10, …); got {fps!r}: give one of those, or an MP4"
+            )
+        if (
+            not isinstance(size, tuple | list)
+            or len(size) != 2
+            or not all(
+                isinstance(v, int | np.integer) and not isinstance(v, bool) and 2 <= v <= MAX_SIDE
+                for v in size
+            )
+        ):
+            raise VideoError(
+                f"size must be (width, height), integers 2..{MAX_SIDE} pixels, got {size!r}"
+            )
         w, h = size
-        if self.path.suffix.lower() == ".mp4" and (w % 2 or h % 2):
+        if not gif and (w % 2 or h % 2):
             raise VideoError(f"an MP4 needs an even width and height, got {w}×{h}")
+        if not (is_real(quality) and math.isfinite(quality) and 0.0 < quality <= 10.0):
+            raise VideoError(f"quality must be a number in (0, 10], got {quality!r}")
         self.fps = float(fps)
         self.size = (int(w), int(h))
         self.frames = 0
@@ -226,19 +259,24 @@ class VideoWriter(_Finishes):
         """Finish the file and move it over ``path`` (replacing an earlier one); returns it.
 
         Raises:
-            VideoError: no frame was written.
+            VideoError: no frame was written, or ffmpeg wrote nothing; an earlier file at
+                ``path`` then stays as it was.
         """
         if not self._open:
             return self.path
         self._open = False
         try:
+            if self._mp4 is not None:
+                try:
+                    self._mp4.close()  # waits for ffmpeg to finish the file (or to exit)
+                except (OSError, RuntimeError) as exc:
+                    if self.frames:
+                        raise self._ffmpeg_error(exc) from None
             if self.frames == 0:
                 raise VideoError(f"no frame was written to {str(self.path)!r}")
             if self._mp4 is not None:
-                try:
-                    self._mp4.close()  # waits for ffmpeg to finish the file
-                except (OSError, RuntimeError) as exc:
-                    raise self._ffmpeg_error(exc) from None
+                if self._tmp.stat().st_size == 0:  # ffmpeg failed without saying so
+                    raise VideoError(f"ffmpeg wrote nothing to {str(self._tmp)!r}")
             else:
                 first, *rest = self._gif
                 first.save(

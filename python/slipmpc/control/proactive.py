@@ -35,7 +35,7 @@ def per_step_bounds(linear: float) -> dict[str, list[float]]:
     return {"lower": [-linear] * 3 + [-angular] * 3, "upper": [linear] * 3 + [angular] * 3}
 
 
-REACTIVE_LINEAR_BOUND = 0.1
+REACTIVE_LINEAR_BOUND = 0.05
 """m/s per control step: the reactive trajectory controller's bound on each linear twist
 component's change (angular: 8/3 of it, rad/s), as tuned on the training objects."""
 REACTIVE_DEFAULTS: dict[str, Any] = {
@@ -231,10 +231,7 @@ class ProactiveController(_TrajectoryController):
         settings = _settings(config, overrides)
         root = mf.models_dir_or_default(models_dir)
         mode, first, second = mf.controller_files(root, variant)
-        if precision is None:
-            precision = mf.default_precision(root, variant)
-        if ensemble is None:
-            ensemble = mf.default_ensemble(root, variant, precision)
+        precision, ensemble = mf.resolve_precision_and_ensemble(root, variant, precision, ensemble)
         fused: Path | None = root / mf.file_name(mf.FUSED_KIND, variant)
         if precision == "int8":
             if mode != "split":
@@ -303,9 +300,10 @@ class ReactiveTrajectoryController(_TrajectoryController):
         with :data:`REACTIVE_DEFAULTS` in place of the optimiser's defaults where ``config`` is
         None: ``min_risk_reduction`` 0 (the acceleration rule has no model of a bend's
         consequences to demand a margin of, so a bend that keeps the hand's acceleration lower
-        replaces the reference whenever it is no worse by the rule), and gentle bends, per-step
-        bounds ±0.1 m/s and ±0.27 rad/s and detection threshold 0.5, as tuned on the training
-        objects (docs/results.md). ``threshold=None`` gives the classifier's calibrated one.
+        replaces the reference whenever it is no worse by the rule), and detection threshold
+        0.5, as tuned on the training objects (docs/results.md); gentle bends that never hasten
+        and per-step bounds ±0.05 m/s and ±0.13 rad/s, as for the proactive controller.
+        ``threshold=None`` gives the classifier's calibrated one.
         """
         if config is None:
             overrides = {**REACTIVE_DEFAULTS, **overrides}

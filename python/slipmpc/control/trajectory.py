@@ -12,6 +12,9 @@ plan's path and change its timing: they follow the plan by their own
 :class:`~slipmpc.control.reference.PlanClock`, which advances by the share of the planned
 motion each command executes and returns to the plan's pace gradually, so a bend that slows
 the hand delays the rest of the plan rather than being caught up at the acceleration bounds.
+Their bends only slow the plan: every candidate's linear speed is capped at the reference's,
+step by step (the core's ``hasten`` off), for a hand ahead of its clock reaches the plan's end
+with speed to spare and must brake at the bounds or be pulled back to the goal there.
 A plan that accelerates harder than the controller's bounds allow is followed on its path at
 the fastest uniform pace the bounds can follow (:func:`~slipmpc.control.reference.feasible_pace`),
 so that no part of the motion falls behind the rest.

@@ -191,13 +191,18 @@ def writer_lock(out: Path) -> Iterator[Path]:
         os.close(fd)
 
 
+MAX_TRIALS = 1_000_000
+"""Most trials one data set is planned for: about two days of simulation on 2 cores (about 7
+trials/s), and a plan, built before any trial, of about a minute and 200 MB."""
+
+
 def plan_trials(
     n: int, objects: Sequence[ObjectSpec], seed: int, randomise: Randomisation | None = None
 ) -> list[TrialPlan]:
     """The deterministic plan of ``n`` trials over ``objects`` for ``seed`` (and
     ``randomise``'s draws)."""
-    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-        raise CollectError(f"trials must be a positive integer, got {n!r}")
+    if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= MAX_TRIALS:
+        raise CollectError(f"trials must be an integer in [1, {MAX_TRIALS:,}], got {n!r}")
     if not objects:
         raise CollectError("at least one object is needed")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
@@ -501,6 +506,18 @@ def collect(
         return _collect(plans, path, objs, seed, workers, cfg, progress, t0, randomise, backend)
 
 
+def _differences(old: Any, new: Any, where: str = "") -> str:
+    """The settings that differ between a data set's manifest and this call's, as
+    ``key then, key now`` (nested keys dotted), not the two manifests whole."""
+    if isinstance(old, dict) and isinstance(new, dict):
+        return "; ".join(
+            _differences(old.get(k), new.get(k), f"{where}.{k}" if where else str(k))
+            for k in sorted(set(old) | set(new), key=str)
+            if old.get(k) != new.get(k)
+        )
+    return f"{where or 'settings'} {old!r} then, {new!r} now"
+
+
 def _collect(
     plans: list[TrialPlan],
     out: Path,
@@ -528,9 +545,8 @@ def _collect(
         )
     if old is not None and old != manifest:
         raise CollectError(
-            f"{out} was collected with different settings "
-            "(seed/objects/environment/randomisation): "
-            f"{old} != {manifest}; use another --out or delete it"
+            f"{out} was collected with other settings: {_differences(old, manifest)}; resume "
+            "with the same ones, or use another --out or delete it"
         )
     if old is not None:  # before anything is written beside it
         with h5py.File(out, "r") as f:

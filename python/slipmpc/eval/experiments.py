@@ -97,10 +97,9 @@ class ExperimentConfig:
 
 def _header(cfg: ExperimentConfig, name: str, wall: float, repeats: int) -> dict[str, Any]:
     root = mf.models_dir_or_default(cfg.settings.models_dir)
-    precision = cfg.settings.precision or mf.default_precision(root, cfg.settings.variant)
-    ensemble = cfg.settings.ensemble
-    if ensemble is None:
-        ensemble = mf.default_ensemble(root, cfg.settings.variant, precision)
+    precision, ensemble = mf.resolve_precision_and_ensemble(
+        root, cfg.settings.variant, cfg.settings.precision, cfg.settings.ensemble
+    )
     return {
         "experiment": name,
         "repeats": repeats,
@@ -426,7 +425,7 @@ def table1(cfg: ExperimentConfig) -> dict[str, Any]:
         f"Test objects {list(objects)}, {repeats} repeats (seeds 0..{repeats - 1}) per "
         f"object and condition, {len(jobs)} trials, {wall / 60:.1f} min on "
         f"{cfg.workers or 'all'} workers. Mean ± std over the trials of a condition; Mean "
-        "rows: mean ± std over the nine condition means.\n\n"
+        f"rows: mean ± std over the {len(motions) * len(profiles)} condition means.\n\n"
         + md_table
         + "\n## Paired differences (proactive − baseline, same trials)\n\n"
         + _paired_md(comparisons)
@@ -684,9 +683,14 @@ REACTIVE_GRID: dict[str, tuple[Any, ...]] = {
     "bound": (0.05, 0.1),
     "threshold": (None, 0.5),
     "gentle_bends": (True, False),
+    "hasten": (False, True),
 }
 """The reactive trajectory controller's per-step linear bound (m/s; angular 8/3 of it) ×
-detection threshold × gentle bends or any plan in the bounds."""
+detection threshold × gentle bends or any plan in the bounds × whether bends may make the hand
+faster than the reference."""
+HASTEN_MARGINS: tuple[float, ...] = (0.05,)
+"""Margins at which the proactive grid also runs bends that may make the hand faster than the
+reference (``hasten``; the grid's other rows cap each step's speed at the reference's)."""
 NARROW_SEARCH: dict[str, Any] = {
     "initial_std": list(OptimiserConfig().initial_std),
     "warm_start": False,
@@ -735,6 +739,8 @@ def _label(ov: dict[str, Any]) -> str:
             parts.append("single classifier")
         if "gentle_bends" in t:
             parts.append("gentle bends" if t["gentle_bends"] else "any bend in the bounds")
+        if t.get("hasten"):
+            parts.append("bends may hasten")
         return ", ".join(parts) or "defaults"
     return "reference as is"
 
@@ -779,8 +785,9 @@ def choose_setting(entries: Sequence[dict[str, Any]], ablations: Sequence[str] =
 
 def tune(cfg: ExperimentConfig) -> dict[str, Any]:
     """Grids on *training* objects: grip force (force step × threshold × release), reactive
-    trajectory modulation (bound × threshold × gentle bends) and the proactive controller
-    (margin × κ × gentle bends); ranks by mean RTS, then MOR, then DRT, and counts the
+    trajectory modulation (bound × threshold × gentle bends × hastening bends) and the
+    proactive controller (margin × κ × gentle bends, and hastening bends at
+    :data:`HASTEN_MARGINS`); ranks by mean RTS, then MOR, then DRT, and counts the
     conditions in which each setting is worse or better than open loop (paired, mean over
     repeats)."""
     objects = cfg.objects or TUNE_OBJECTS
@@ -796,20 +803,24 @@ def tune(cfg: ExperimentConfig) -> dict[str, Any]:
             for rel in GRIP_GRID["release_after"]:
                 grip = {"force_step": fs, "threshold": th, "release_after": rel}
                 grid.append(("grip-force", {"grip": grip}))
-    for gentle in REACTIVE_GRID["gentle_bends"]:
-        for b in REACTIVE_GRID["bound"]:
-            for th in REACTIVE_GRID["threshold"]:
-                traj = {**per_step_bounds(b), "threshold": th}  # None: the calibrated one
-                grid.append(("reactive-traj", {"trajectory": {**traj, "gentle_bends": gentle}}))
+    for hasten in REACTIVE_GRID["hasten"]:
+        for gentle in REACTIVE_GRID["gentle_bends"]:
+            for b in REACTIVE_GRID["bound"]:
+                for th in REACTIVE_GRID["threshold"]:
+                    traj = {**per_step_bounds(b), "threshold": th}  # None: the calibrated one
+                    traj |= {"gentle_bends": gentle} | ({"hasten": True} if hasten else {})
+                    grid.append(("reactive-traj", {"trajectory": traj}))
     for gentle in TRAJ_GRID["gentle_bends"]:
         for margin in TRAJ_GRID["min_risk_reduction"]:
             for kappa in TRAJ_GRID["uncertainty"]:
-                traj = {"min_risk_reduction": margin, "gentle_bends": gentle}
-                if kappa is None:
-                    grid.append(("proactive", {"ensemble": False, "trajectory": traj}))
-                else:
-                    traj = {**traj, "uncertainty": kappa}
-                    grid.append(("proactive", {"ensemble": True, "trajectory": traj}))
+                for hasten in (False, True) if margin in HASTEN_MARGINS else (False,):
+                    traj = {"min_risk_reduction": margin, "gentle_bends": gentle}
+                    traj |= {"hasten": True} if hasten else {}
+                    if kappa is None:
+                        grid.append(("proactive", {"ensemble": False, "trajectory": traj}))
+                    else:
+                        traj = {**traj, "uncertainty": kappa}
+                        grid.append(("proactive", {"ensemble": True, "trajectory": traj}))
     # The ablation: the bounds alone. Listed with the proactive rows, never chosen as best.
     ablation = [("proactive", {"ensemble": False, "trajectory": {"threshold": PROJECTION_ONLY}})]
     grid += ablation

@@ -38,6 +38,7 @@ from slipmpc.sim.trajectories import (
     check_position,
     reference_twists,
 )
+from slipmpc.sim.values import is_real
 
 from .metrics import TrialMetrics, trial_metrics
 
@@ -109,6 +110,25 @@ class TrialSpec:
         for key in ("start", "goal"):
             pos = check_position(key, getattr(self, key))
             object.__setattr__(self, key, (float(pos[0]), float(pos[1]), float(pos[2])))
+        # Checked here, not when the trial runs (or in a result file written from it).
+        if (
+            isinstance(self.seed, bool)
+            or not isinstance(self.seed, int | np.integer)
+            or self.seed < 0
+        ):
+            raise ValueError(f"TrialSpec.seed must be a non-negative integer, got {self.seed!r}")
+        force = self.grip_force
+        if force is not None and not (is_real(force) and math.isfinite(force) and force > 0.0):
+            raise ValueError(
+                f"TrialSpec.grip_force must be a positive number of N per finger or None (the "
+                f"object's gentle grasp), got {force!r}"
+            )
+        if self.effects is not None and not isinstance(self.effects, TrialEffects):
+            raise ValueError(
+                f"TrialSpec.effects must be a slipmpc.sim.randomise.TrialEffects or None, got "
+                f"{type(self.effects).__name__}"
+            )
+        object.__setattr__(self, "seed", int(self.seed))
 
     @property
     def object_name(self) -> str:

@@ -49,6 +49,7 @@ from tqdm.auto import tqdm
 
 from slipmpc import InputError, ModelFileError, ShapeError
 from slipmpc import model_files as mf
+from slipmpc.arguments import path as arg_path
 from slipmpc.contract import TACTILE_DIM, TWIST_DIM
 from slipmpc.model_files import (
     ENSEMBLE_KAPPA_KEY,
@@ -677,8 +678,10 @@ def build_parser() -> argparse.ArgumentParser:
         "RUN/ensemble.pt and RUN/ensemble_metrics.json.",
     )
     d = EnsembleTrainConfig()
-    p.add_argument("--run", type=Path, required=True, help="run directory (actp.pt, split.json)")
-    p.add_argument("--data", type=Path, nargs="+", required=True, help="the run's HDF5 file(s)")
+    p.add_argument(
+        "--run", type=arg_path, required=True, help="run directory (actp.pt, split.json)"
+    )
+    p.add_argument("--data", type=arg_path, nargs="+", required=True, help="the run's HDF5 file(s)")
     p.add_argument("--members", type=int, default=d.members, help=f"ensemble size [{d.members}]")
     p.add_argument("--hidden", type=int, default=d.hidden, help=f"member LSTM size [{d.hidden}]")
     p.add_argument("--epochs", type=int, default=d.epochs, help=f"max epochs [{d.epochs}]")

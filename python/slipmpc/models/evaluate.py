@@ -26,9 +26,11 @@ import numpy as np
 
 from slipmpc import InputError
 from slipmpc import model_files as mf
+from slipmpc.arguments import file_path, positive_int, unit_interval
+from slipmpc.arguments import path as arg_path
 from slipmpc.contract import CONTEXT
 from slipmpc.model_files import load_session, run_batched
-from slipmpc.result_files import write_json, write_text
+from slipmpc.result_files import check_distinct, check_output, write_json, write_text
 
 from .metrics import horizon_metrics, prf
 from .windows import Trial, Windows, is_test_object, make_windows, slip_onsets
@@ -189,6 +191,46 @@ def evaluate_group(
     }
 
 
+SPLIT_KEYS = ("train", "val", "test")
+"""The lists of trial ids in a training run's ``split.json``."""
+
+
+def read_split(path: str | Path) -> dict[str, list[str]]:
+    """A training run's ``split.json``: an object with ``train``, ``val`` and ``test`` lists of
+    trial ids.
+
+    Raises:
+        InputError: the file cannot be read, is not JSON, or is not of that form.
+    """
+    form = (
+        "a training run's split.json, an object "
+        '{"train": [...], "val": [...], "test": [...]} of trial ids'
+    )
+    try:
+        split = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputError(
+            f"--split {str(path)!r}: cannot read it ({exc}); expected {form}"
+        ) from None
+    bad = (
+        "not a JSON object"
+        if not isinstance(split, dict)
+        else next(
+            (
+                f"{k!r} is missing or not a list of strings"
+                for k in SPLIT_KEYS
+                if not (
+                    isinstance(split.get(k), list) and all(isinstance(t, str) for t in split[k])
+                )
+            ),
+            None,
+        )
+    )
+    if bad is not None:
+        raise InputError(f"--split {str(path)!r}: {bad}; expected {form}")
+    return {k: list(split[k]) for k in SPLIT_KEYS}
+
+
 def evaluate_models(
     actp_path: str | Path,
     classifier_path: str | Path,
@@ -323,26 +365,33 @@ def evaluate_main(argv: Sequence[str] | None = None) -> int:
         prog="slipmpc evaluate-models",
         description="Evaluate exported ACTP + slip classifier ONNX models per object.",
     )
-    p.add_argument("--data", type=Path, nargs="+", required=True, help="HDF5 file(s)")
-    p.add_argument("--onnx-dir", type=Path, default=Path("onnx"), help="model directory [onnx]")
+    p.add_argument("--data", type=arg_path, nargs="+", required=True, help="HDF5 file(s)")
+    p.add_argument("--onnx-dir", type=arg_path, default=Path("onnx"), help="model directory [onnx]")
     p.add_argument("--variant", choices=mf.VARIANTS, default=mf.DEFAULT_VARIANT)
-    p.add_argument("--actp", type=Path, help="ACTP file (default: the variant's in ONNX_DIR)")
-    p.add_argument("--classifier", type=Path, help="classifier file (default ...)")
-    p.add_argument("--split", type=Path, help="split.json of the training run")
+    p.add_argument("--actp", type=arg_path, help="ACTP file (default: the variant's in ONNX_DIR)")
+    p.add_argument("--classifier", type=arg_path, help="classifier file (default ...)")
+    p.add_argument("--split", type=arg_path, help="split.json of the training run")
     p.add_argument(
         "--threshold",
-        type=float,
+        type=unit_interval,
         nargs="+",
         default=None,
         help="slip probability threshold(s) [0.5 and the model's calibrated recall-0.9 one]",
     )
-    p.add_argument("--threads", type=int, default=1)
-    p.add_argument("--out", type=Path, default=None, help="JSON output [stdout summary only]")
-    p.add_argument("--markdown", type=Path, default=None, help="markdown table output")
+    p.add_argument("--threads", type=positive_int, default=1)
+    p.add_argument("--out", type=file_path, default=None, help="JSON output [stdout summary only]")
+    p.add_argument("--markdown", type=file_path, default=None, help="markdown table output")
     a = p.parse_args(argv)
     actp = a.actp or a.onnx_dir / mf.file_name("actp", a.variant)
     clf = a.classifier or a.onnx_dir / mf.file_name("slip_classifier", a.variant)
-    split = json.loads(a.split.read_text()) if a.split else None
+    outputs = [
+        (flag, path) for flag, path in (("--out", a.out), ("--markdown", a.markdown)) if path
+    ]
+    inputs = [("--data", d) for d in a.data] + [("--actp", actp), ("--classifier", clf)]
+    check_distinct(outputs, inputs + ([("--split", a.split)] if a.split else []))
+    for flag, path in outputs:
+        check_output(path, flag)
+    split = read_split(a.split) if a.split else None
     thresholds = a.threshold
     if thresholds is None:
         thresholds = [mf.DEFAULT_SLIP_THRESHOLD]

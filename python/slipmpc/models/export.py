@@ -37,6 +37,7 @@ from torch import Tensor, nn
 
 from slipmpc import InputError, ModelFileError
 from slipmpc import model_files as mf
+from slipmpc.arguments import path as arg_path
 from slipmpc.model_files import (
     GRAPH_IO,
     KIND_KEY,
@@ -592,17 +593,19 @@ def export_main(argv: Sequence[str] | None = None) -> int:
         prog="slipmpc export",
         description="Export trained ACTP + slip classifier checkpoints to ONNX (opset 17).",
     )
-    p.add_argument("--run", type=Path, help="training run directory (actp.pt, classifier.pt)")
-    p.add_argument("--actp", type=Path, help="ACTP checkpoint (default RUN/actp.pt)")
-    p.add_argument("--classifier", type=Path, help="classifier checkpoint (RUN/classifier.pt)")
-    p.add_argument("--out", type=Path, default=Path("onnx"), help="output directory [onnx]")
+    p.add_argument("--run", type=arg_path, help="training run directory (actp.pt, classifier.pt)")
+    p.add_argument("--actp", type=arg_path, help="ACTP checkpoint (default RUN/actp.pt)")
+    p.add_argument("--classifier", type=arg_path, help="classifier checkpoint (RUN/classifier.pt)")
+    p.add_argument("--out", type=arg_path, default=Path("onnx"), help="output directory [onnx]")
     p.add_argument(
         "--variant",
         choices=mf.VARIANTS,
         default=mf.DEFAULT_VARIANT,
         help="variant the files are named for (small: actp_small.onnx, ...) [paper]",
     )
-    p.add_argument("--data", type=Path, help="HDF5 data set for the parity check on real windows")
+    p.add_argument(
+        "--data", type=arg_path, help="HDF5 data set for the parity check on real windows"
+    )
     p.add_argument("--no-extras", action="store_true", help="only the two contract graphs")
     p.add_argument(
         "--no-ensemble",

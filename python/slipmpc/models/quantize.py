@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import argparse
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -32,8 +32,10 @@ import numpy as np
 import torch
 
 from slipmpc import model_files as mf
+from slipmpc.arguments import file_path, positive_int
+from slipmpc.arguments import path as arg_path
 from slipmpc.model_files import KIND_KEY, PRECISION_KEY, STAMP_KEY, STATE_NAMES
-from slipmpc.result_files import to_json, write_json
+from slipmpc.result_files import check_distinct, check_output, to_json, write_json
 
 from .actp import ACTP
 from .classifier import SlipClassifier
@@ -169,6 +171,52 @@ def _quantize_lstm_graph(float_path: Path) -> Any:
     return quantized
 
 
+def _write_int8_graph(
+    module: torch.nn.Module,
+    example: tuple[torch.Tensor, ...],
+    float_kind: str,
+    int8_kind: str,
+    dynamic: dict[str, dict[int, str]],
+    meta: dict[str, str],
+    out: Path,
+    float_error: Callable[[Any], float],
+) -> float:
+    """Export ``module`` as a ``float_kind`` graph, check it against torch, quantise it
+    (:func:`_quantize_lstm_graph`) and write it to ``out`` as ``int8_kind`` with ``meta``.
+
+    ``float_error`` gives the float graph's largest error against torch from its session; above
+    :data:`PARITY_TOL` nothing is written. The file is stamped and appears whole or not at all.
+
+    Returns:
+        The float graph's error.
+
+    Raises:
+        AssertionError: the float graph differs from torch by more than PARITY_TOL.
+    """
+    import onnx
+
+    with tempfile.TemporaryDirectory() as tmp:
+        float_path = Path(tmp) / "float.onnx"
+        _export(module, example, float_path, float_kind, dynamic, meta)
+        parity = float_error(mf.load_session(float_path, float_kind))
+        if parity > PARITY_TOL:
+            raise AssertionError(f"float {float_kind} graph differs from torch by {parity:.3g}")
+        model = _quantize_lstm_graph(float_path)
+    del model.metadata_props[:]
+    for k, v in {**meta, PRECISION_KEY: "int8", KIND_KEY: int8_kind}.items():
+        if k == STAMP_KEY:  # the source graph's, not this one's
+            continue
+        entry = model.metadata_props.add()
+        entry.key, entry.value = k, str(v)
+    model.producer_name = "slipmpc"
+    onnx.checker.check_model(model, full_check=True)
+    partial = out.with_suffix(".onnx.partial")
+    onnx.save(model, str(partial))
+    mf.stamp_file(partial)  # the stamp covers the file as saved
+    partial.replace(out)  # a reader never sees half a graph
+    return parity
+
+
 def export_int8_rollout(
     actp: ACTP,
     classifier: SlipClassifier,
@@ -193,8 +241,6 @@ def export_int8_rollout(
     Raises:
         AssertionError: the float graph differs from torch by more than PARITY_TOL.
     """
-    import onnx
-
     actp, classifier = actp.eval().cpu(), classifier.eval().cpu()
     md = model_metadata(actp, classifier, meta)
     out = Path(out_dir) / mf.file_name(mf.INT8_KIND, variant)
@@ -206,30 +252,17 @@ def export_int8_rollout(
         want = [module(*(torch.from_numpy(v) for v in f.values()))[1].numpy() for f in feed_sets]
     n = {0: "N"}
     dyn = {**{s: {0: "B"} for s in STATE_NAMES}, "actions": n, "tactile_pred": n, "slip_prob": n}
-    with tempfile.TemporaryDirectory() as tmp:
-        float_path = Path(tmp) / "float.onnx"
-        example = tuple(torch.from_numpy(v) for v in feed_sets[1].values())
-        _export(module, example, float_path, "actp_rollout_slip", dyn, md)
-        exported = mf.load_session(float_path, "actp_rollout_slip")
-        parity = max(
+
+    def float_error(exported: Any) -> float:
+        return max(
             float(np.max(np.abs(_slip_prob(exported, f) - w)))
             for f, w in zip(feed_sets, want, strict=True)
         )
-        if parity > PARITY_TOL:
-            raise AssertionError(f"float rollout graph differs from torch by {parity:.3g}")
-        model = _quantize_lstm_graph(float_path)
-    del model.metadata_props[:]
-    for k, v in {**md, PRECISION_KEY: "int8", KIND_KEY: mf.INT8_KIND}.items():
-        if k == STAMP_KEY:  # the source graph's, not this one's
-            continue
-        entry = model.metadata_props.add()
-        entry.key, entry.value = k, str(v)
-    model.producer_name = "slipmpc"
-    onnx.checker.check_model(model, full_check=True)
-    partial = out.with_suffix(".onnx.partial")
-    onnx.save(model, str(partial))
-    mf.stamp_file(partial)  # the stamp covers the file as saved
-    partial.replace(out)  # a reader never sees half a graph
+
+    example = tuple(torch.from_numpy(v) for v in feed_sets[1].values())
+    parity = _write_int8_graph(
+        module, example, "actp_rollout_slip", mf.INT8_KIND, dyn, md, out, float_error
+    )
 
     int8 = mf.load_session(out, mf.INT8_KIND)
     threshold = mf.threshold_or_default(md, out)
@@ -281,8 +314,6 @@ def export_int8_ensemble(
     Raises:
         AssertionError: the float graph differs from torch by more than PARITY_TOL.
     """
-    import onnx
-
     actp, ensemble = actp.eval().cpu(), ensemble.eval().cpu()
     # The source graph's kind and stamp are not this graph's.
     md = {k: v for k, v in (meta or {}).items() if k not in (KIND_KEY, STAMP_KEY)}
@@ -303,29 +334,18 @@ def export_int8_ensemble(
         "tactile_pred": n,
         "slip_members": n,
     }
-    with tempfile.TemporaryDirectory() as tmp:
-        float_path = Path(tmp) / "float.onnx"
-        example = tuple(torch.from_numpy(v) for v in feed_sets[1].values())
-        _export(module, example, float_path, mf.ENSEMBLE_KIND, dyn, md)
-        exported = mf.load_session(float_path, mf.ENSEMBLE_KIND)
-        parity = max(
+
+    def float_error(exported: Any) -> float:
+        return max(
             float(np.max(np.abs(g - w_)))
             for f, w in zip(feed_sets, want, strict=True)
             for g, w_ in zip(mf.run_batched(exported, f, batch=256), w, strict=True)
         )
-        if parity > PARITY_TOL:
-            raise AssertionError(f"float ensemble graph differs from torch by {parity:.3g}")
-        model = _quantize_lstm_graph(float_path)
-    del model.metadata_props[:]
-    for k, v in {**md, PRECISION_KEY: "int8", KIND_KEY: mf.ENSEMBLE_INT8_KIND}.items():
-        entry = model.metadata_props.add()
-        entry.key, entry.value = k, str(v)
-    model.producer_name = "slipmpc"
-    onnx.checker.check_model(model, full_check=True)
-    partial = out.with_suffix(".onnx.partial")
-    onnx.save(model, str(partial))
-    mf.stamp_file(partial)  # the stamp covers the file as saved
-    partial.replace(out)  # a reader never sees half a graph
+
+    example = tuple(torch.from_numpy(v) for v in feed_sets[1].values())
+    parity = _write_int8_graph(
+        module, example, mf.ENSEMBLE_KIND, mf.ENSEMBLE_INT8_KIND, dyn, md, out, float_error
+    )
 
     int8 = mf.load_session(out, mf.ENSEMBLE_INT8_KIND)
     _, kappa = mf.ensemble_info(md, out)
@@ -373,11 +393,11 @@ def quantize_main(argv: Sequence[str] | None = None) -> int:
         "likewise actp_rollout_slip_ensemble_int8.onnx when actp_rollout_slip_ensemble.onnx "
         "is present.",
     )
-    p.add_argument("--models", type=Path, help="models directory [the shipped models]")
+    p.add_argument("--models", type=arg_path, help="models directory [the shipped models]")
     p.add_argument("--variant", choices=mf.VARIANTS, default=mf.DEFAULT_VARIANT)
-    p.add_argument("--data", type=Path, help="HDF5 data set for the accuracy check on windows")
-    p.add_argument("--trials", type=int, default=150, help="trials of --data to use [150]")
-    p.add_argument("--json", type=Path, help="also write the report here")
+    p.add_argument("--data", type=arg_path, help="HDF5 data set for the accuracy check on windows")
+    p.add_argument("--trials", type=positive_int, default=150, help="trials of --data to use [150]")
+    p.add_argument("--json", type=file_path, help="also write the report here")
     p.add_argument(
         "--no-ensemble",
         action="store_true",
@@ -385,6 +405,10 @@ def quantize_main(argv: Sequence[str] | None = None) -> int:
     )
     a = p.parse_args(argv)
     root = mf.models_dir_or_default(a.models)
+    if a.json is not None:  # not over a model or the data it reads
+        models = [("--models", m) for m in sorted(root.glob("*.onnx"))]
+        check_distinct([("--json", a.json)], models + ([("--data", a.data)] if a.data else []))
+        check_output(a.json, "--json")
     actp, clf, meta = import_models(root, a.variant)
     windows = None
     if a.data is not None:

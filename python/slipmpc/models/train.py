@@ -36,6 +36,7 @@ from tqdm.auto import tqdm
 
 from slipmpc import InputError
 from slipmpc import model_files as mf
+from slipmpc.arguments import path as arg_path
 from slipmpc.model_files import THRESHOLD_KEY
 from slipmpc.result_files import write_json
 
@@ -484,8 +485,8 @@ def build_parser() -> argparse.ArgumentParser:
         prog="slipmpc train",
         description="Train ACTP and the LSTM slip classifier on a collected HDF5 data set (CPU).",
     )
-    p.add_argument("--data", type=Path, nargs="+", required=True, help="HDF5 file(s)")
-    p.add_argument("--out", type=Path, required=True, help="run directory for checkpoints")
+    p.add_argument("--data", type=arg_path, nargs="+", required=True, help="HDF5 file(s)")
+    p.add_argument("--out", type=arg_path, required=True, help="run directory for checkpoints")
     d = TrainConfig()
     p.add_argument("--hidden", type=int, default=d.hidden, help=f"LSTM size [{d.hidden}]")
     p.add_argument("--classifier-hidden", type=int, default=None, help="[= --hidden]")
@@ -510,7 +511,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--limit-trials", type=int, default=None, help="read only the first N trials")
     p.add_argument("--resume", action="store_true", help="continue an interrupted run")
     p.add_argument(
-        "--export", type=Path, default=None, help="also export ONNX graphs into this directory"
+        "--export", type=arg_path, default=None, help="also export ONNX graphs into this directory"
     )
     p.add_argument(
         "--variant",

@@ -17,7 +17,7 @@ from typing import Any
 BACKENDS: tuple[str, ...] = ("mujoco", "franky-sim", "franky")
 EXIT: dict[str, int] = {
     "completed": 0,
-    "done": 0,
+    "done": 3,  # ran to its end without the object at the goal: a script must see it
     "error": 1,
     "limit": 1,
     "timeout": 1,
@@ -26,23 +26,13 @@ EXIT: dict[str, int] = {
 }
 
 
-def _unit_interval(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number in (0, 1], got {text!r}") from None
-    if not 0.0 < v <= 1.0:
-        raise argparse.ArgumentTypeError(f"expected a number in (0, 1], got {v}")
-    return v
-
-
 def _trial(text: str) -> str | int:
     return int(text) if text.isdigit() else text
 
 
 def register(sub: Any) -> None:
     """Add ``robot`` to the CLI's subparsers ``sub``."""
-    from slipmpc.arguments import position  # the CLI's own position parser (x,y,z in m)
+    from slipmpc.arguments import file_path, path, position, unit_interval  # the main CLI's
     from slipmpc.control.factory import CONTROLLERS
     from slipmpc.model_files import DEFAULT_VARIANT, PRECISIONS, VARIANTS
 
@@ -77,7 +67,7 @@ def register(sub: Any) -> None:
     )
     p.add_argument(
         "--dynamics-factor",
-        type=_unit_interval,
+        type=unit_interval,
         default=None,
         help="franky's relative dynamics factor (0, 1] (default 0.5)",
     )
@@ -99,8 +89,8 @@ def register(sub: Any) -> None:
         help="s added to the trial's time limit (franky-sim runs slower than the wall clock on "
         "a loaded machine, so the arm needs longer to reach the goal; default 0)",
     )
-    p.add_argument("--json", type=Path, default=None, help="write the result (JSON) here")
-    p.add_argument("--models-dir", type=Path, default=None, help="ONNX models (default shipped)")
+    p.add_argument("--json", type=file_path, default=None, help="write the result (JSON) here")
+    p.add_argument("--models-dir", type=path, default=None, help="ONNX models (default shipped)")
     p.add_argument("--variant", choices=VARIANTS, default=DEFAULT_VARIANT, help="model size")
     p.add_argument(
         "--precision",
@@ -143,6 +133,7 @@ def run_command(args: argparse.Namespace) -> int:
     from slipmpc.control.baselines import SlipDetector
     from slipmpc.control.factory import ControllerSettings, check_controller, make_controller
     from slipmpc.eval.runner import TrialSpec, motion_label
+    from slipmpc.model_files import DEFAULT_VARIANT
     from slipmpc.sim.trajectories import DEFAULT_GOAL, DEFAULT_START
 
     from .loop import LoopResult, RobotLoop
@@ -179,6 +170,17 @@ def run_command(args: argparse.Namespace) -> int:
     if args.backend != "franky" and args.host:
         raise ValueError(f"--host is for --backend franky, not {args.backend}")
     _refuse_options_of_other_backends(args)
+    if name == "open-loop" and (args.models_dir is not None or args.variant != DEFAULT_VARIANT):
+        raise ValueError(
+            "--models-dir and --variant choose the learned models, which open-loop does not use "
+            "(nor its slip monitor); drop them or pick a controller that uses models"
+        )
+    tactile = None
+    if args.backend != "mujoco":  # the replay file, checked before the models load
+        from .tactile import ReplayTactile
+
+        trial = 0 if args.tactile_trial is None else args.tactile_trial
+        tactile = ReplayTactile(args.tactile_replay, trial)
     models = None if args.models_dir is None else str(args.models_dir)
     check_ensemble_flag(args.ensemble, name)
     settings = ControllerSettings(
@@ -203,10 +205,8 @@ def run_command(args: argparse.Namespace) -> int:
     else:
         from .franky_backend import FrankyBackend, FrankyConfig
         from .franky_sim import FrankySimServer
-        from .tactile import ReplayTactile
 
-        trial = 0 if args.tactile_trial is None else args.tactile_trial
-        tactile = ReplayTactile(args.tactile_replay, trial)
+        assert tactile is not None
         cfg = FrankyConfig(
             dynamics_factor=(
                 FrankyConfig.dynamics_factor

@@ -242,6 +242,7 @@ class SlipEnv:
         self._models: dict[ObjectSpec, mujoco.MjModel] = {}
         self.model: mujoco.MjModel | None = None
         self.data: mujoco.MjData | None = None
+        self._reset_failure: str | None = None  # why the last reset() failed half-way
         self.reference: NDArray[np.float64] = np.zeros((0, 6))
         self.object: ObjectSpec | None = None
         self.gripper: Gripper | None = None
@@ -408,7 +409,10 @@ class SlipEnv:
                 motion, profile, start, goal, time_stretch=time_stretch, dt=cfg.control_period
             )
         else:
-            ref = np.asarray(reference, dtype=np.float64)
+            raw = np.asarray(reference)
+            if raw.dtype.kind not in "iuf":  # complex, bool, strings: no silent cast
+                raise EnvError(f"reference must be real numbers [T, 6], got dtype {raw.dtype}")
+            ref = raw.astype(np.float64)
             if ref.ndim != 2 or ref.shape[1] != 6 or ref.shape[0] < 1:
                 raise EnvError(f"reference must have shape (T >= 1, 6), got {ref.shape}")
             if not np.all(np.isfinite(ref)):
@@ -429,114 +433,122 @@ class SlipEnv:
             raise EnvError(f"sensor must be a SensorDrift or None, got {sensor!r}")
         if not (is_real(latency) and 0.0 <= latency <= MAX_LATENCY):
             raise EnvError(f"latency must be a number of s in [0, {MAX_LATENCY}], got {latency!r}")
-        force = obj.gentle_grip_force if grip_force is None else grip_force
-        self.gripper = make_gripper(gripper, force, cfg.timestep, cfg.gripper_params)
-        self._peak_force = 0.0
-        self._load(obj)
-        self.object = obj
-        self.reference = ref
-        self._max_steps = len(ref) if max_steps is None else int(max_steps)
-        m, d = self.model, self.data
-        assert m is not None
-        assert d is not None
-        self._tactile.reset(np.random.SeedSequence([int(seed), 0x51]), sensor)
-        self._latency = float(latency) / cfg.control_period
-        self._sent = [np.zeros(6)] * (math.floor(self._latency + 1e-9) + 2)
-
-        yaw0 = cfg.yaw if yaw is None else float(yaw)
-        rot = hand_rotation(yaw0)
-        grasp = p_start - np.array([0.0, 0.0, cfg.lift_height])
-        approach = grasp + np.array([0.0, 0.0, cfg.approach_height])
+        self._reset_failure = None
         try:
-            solve_ik(m, d, approach, rot)
-        except RuntimeError as exc:
-            self.data = None  # half set up: step() must not run on it
-            raise EnvError(
-                f"the start pose {np.round(p_start, 4).tolist()} is not reachable with the hand "
-                f"pointing down at yaw {yaw0:.3g} rad ({exc}); a top grasp reaches about "
-                "0.3-0.75 m from the base axis at heights 0.1-0.45 m, closer in higher up "
-                f"(e.g. the default start {','.join(f'{c:g}' for c in DEFAULT_START)})"
-            ) from None
-        # Object on the table, aligned with the hand, pad centre grasp_depth below its top.
-        sz = obj.size[2]
-        centre = grasp + np.array([0.0, 0.0, cfg.grasp_depth - sz / 2.0])
-        quat = np.empty(4)
-        mujoco.mju_mat2Quat(
-            quat, np.column_stack((rot[:, 0], rot[:, 1], np.cross(rot[:, 0], rot[:, 1]))).reshape(9)
-        )
-        # the object's z must point up: its frame is (x_h, y_h, x_h × y_h = z_h) with z_h down
-        # flipped, i.e. rotate by π about x_h.
-        r_obj = np.column_stack((rot[:, 0], -rot[:, 1], -rot[:, 2]))
-        mujoco.mju_mat2Quat(quat, r_obj.reshape(9))
-        d.qpos[self._obj_qadr : self._obj_qadr + 3] = centre
-        d.qpos[self._obj_qadr + 3 : self._obj_qadr + 7] = quat
-        d.qvel[:] = 0.0
-        d.qpos[self._finger_qadr] = 0.0
-        # the table is a mocap body (a static world geom would not move with geom_pos)
-        d.mocap_pos[self._table_mocap] = [centre[0], centre[1], centre[2] - sz / 2.0 - 0.01]
-        m.geom_contype[self._table] = 1
-        m.geom_conaffinity[self._table] = 1
-        mujoco.mj_forward(m, d)
-        self._ctrl.reset()
-        d.ctrl[14:] = 0.0
+            force = obj.gentle_grip_force if grip_force is None else grip_force
+            self.gripper = make_gripper(gripper, force, cfg.timestep, cfg.gripper_params)
+            self._peak_force = 0.0
+            self._load(obj)
+            self.object = obj
+            self.reference = ref
+            self._max_steps = len(ref) if max_steps is None else int(max_steps)
+            m, d = self.model, self.data
+            assert m is not None
+            assert d is not None
+            self._tactile.reset(np.random.SeedSequence([int(seed), 0x51]), sensor)
+            self._latency = float(latency) / cfg.control_period
+            self._sent = [np.zeros(6)] * (math.floor(self._latency + 1e-9) + 2)
 
-        # Grasp sequence: approach, close, lift, settle.
-        dt_c = cfg.control_period
-        n_app = max(1, round(0.25 / dt_c))
-        for tw in _smooth_move(np.array([0.0, 0.0, -cfg.approach_height]), n_app, dt_c):
-            self._period(tw, grip=-1.0)
-        self._period(np.zeros(6), grip=-1.0)
-        # Close until both pads press with most of the grip force (a gentle grip closes the
-        # damped fingers slowly), then let the grasp settle; at most 2 s.
-        closing = 0
-        while closing < max(1, round(2.0 / dt_c)):
-            self._period(np.zeros(6), grip=None)
-            closing += 1
-            _, normal = split_frame(
-                self._tactile.read_clean(d.sensordata, d.site_xmat[self._site].reshape(3, 3))
-            )
-            if float(normal.sum(axis=1).min()) >= 0.8 * self.gripper.force:
-                break
-        for _ in range(max(1, round(0.1 / dt_c))):
-            self._period(np.zeros(6), grip=None)
-        n_lift = max(1, round(0.4 / dt_c))
-        for tw in _smooth_move(np.array([0.0, 0.0, cfg.lift_height]), n_lift, dt_c):
-            self._period(tw, grip=None)
-        m.geom_contype[self._table] = 0
-        m.geom_conaffinity[self._table] = 0
-        for _ in range(max(1, round(0.15 / dt_c))):
-            self._period(np.zeros(6), grip=None)
-
-        self._t0 = d.time
-        self._step = 0
-        self._dropped = False
-        self._fault = self._ctrl.fault  # a grasp the arm could not make aborts the trial
-        if check_reference and self._fault:  # the motion could not even start: say so
-            raise EnvError(
-                f"the arm cannot make the grasp at its start pose "
-                f"{np.round(p_start, 3).tolist()}: {self._fault}"
-            )
-        if check_reference:
-            why = reference_fault(m, d, self.reference, cfg.control_period, cfg.controller)
-            if why:
+            yaw0 = cfg.yaw if yaw is None else float(yaw)
+            rot = hand_rotation(yaw0)
+            grasp = p_start - np.array([0.0, 0.0, cfg.lift_height])
+            approach = grasp + np.array([0.0, 0.0, cfg.approach_height])
+            try:
+                solve_ik(m, d, approach, rot)
+            except RuntimeError as exc:
+                self.data = None  # half set up: step() must not run on it
                 raise EnvError(
-                    f"the arm cannot execute this reference from its start pose "
-                    f"{np.round(p_start, 3).tolist()}: {why}"
-                )
-        self._command = np.zeros(6)
-        self._accel = np.zeros(6)
-        mujoco.mj_kinematics(m, d)
-        r_h, r_o, p_h, p_o = self._poses()
-        self._rel_rot0 = r_h.T @ r_o
-        self._rel_pos0 = r_h.T @ (p_o - p_h)
-        self._elastic0 = self.elastic_turn_deg()
-        # A grasp that failed (object not between the pads) ends the trial at once.
-        _, normal = split_frame(self._tactile.read_clean(d.sensordata, r_h))
-        if float(normal.sum(axis=1).min()) < 0.2 * self.gripper.force:
-            self._dropped = True
-        return self._observe()
+                    f"the start pose {np.round(p_start, 4).tolist()} is not reachable with the "
+                    f"hand pointing down at yaw {yaw0:.3g} rad ({exc}); a top grasp reaches about "
+                    "0.3-0.75 m from the base axis at heights 0.1-0.45 m, closer in higher up "
+                    f"(e.g. the default start {','.join(f'{c:g}' for c in DEFAULT_START)})"
+                ) from None
+            # Object on the table, aligned with the hand, pad centre grasp_depth below its top.
+            sz = obj.size[2]
+            centre = grasp + np.array([0.0, 0.0, cfg.grasp_depth - sz / 2.0])
+            quat = np.empty(4)
+            frame = np.column_stack((rot[:, 0], rot[:, 1], np.cross(rot[:, 0], rot[:, 1])))
+            mujoco.mju_mat2Quat(quat, frame.reshape(9))
+            # the object's z must point up: its frame is (x_h, y_h, x_h × y_h = z_h) with z_h down
+            # flipped, i.e. rotate by π about x_h.
+            r_obj = np.column_stack((rot[:, 0], -rot[:, 1], -rot[:, 2]))
+            mujoco.mju_mat2Quat(quat, r_obj.reshape(9))
+            d.qpos[self._obj_qadr : self._obj_qadr + 3] = centre
+            d.qpos[self._obj_qadr + 3 : self._obj_qadr + 7] = quat
+            d.qvel[:] = 0.0
+            d.qpos[self._finger_qadr] = 0.0
+            # the table is a mocap body (a static world geom would not move with geom_pos)
+            d.mocap_pos[self._table_mocap] = [centre[0], centre[1], centre[2] - sz / 2.0 - 0.01]
+            m.geom_contype[self._table] = 1
+            m.geom_conaffinity[self._table] = 1
+            mujoco.mj_forward(m, d)
+            self._ctrl.reset()
+            d.ctrl[14:] = 0.0
 
-    # ------------------------------------------------------------------ stepping
+            # Grasp sequence: approach, close, lift, settle.
+            dt_c = cfg.control_period
+            n_app = max(1, round(0.25 / dt_c))
+            for tw in _smooth_move(np.array([0.0, 0.0, -cfg.approach_height]), n_app, dt_c):
+                self._period(tw, grip=-1.0)
+            self._period(np.zeros(6), grip=-1.0)
+            # Close until both pads press with most of the grip force (a gentle grip closes the
+            # damped fingers slowly), then let the grasp settle; at most 2 s.
+            closing = 0
+            while closing < max(1, round(2.0 / dt_c)):
+                self._period(np.zeros(6), grip=None)
+                closing += 1
+                _, normal = split_frame(
+                    self._tactile.read_clean(d.sensordata, d.site_xmat[self._site].reshape(3, 3))
+                )
+                if float(normal.sum(axis=1).min()) >= 0.8 * self.gripper.force:
+                    break
+            for _ in range(max(1, round(0.1 / dt_c))):
+                self._period(np.zeros(6), grip=None)
+            n_lift = max(1, round(0.4 / dt_c))
+            for tw in _smooth_move(np.array([0.0, 0.0, cfg.lift_height]), n_lift, dt_c):
+                self._period(tw, grip=None)
+            m.geom_contype[self._table] = 0
+            m.geom_conaffinity[self._table] = 0
+            for _ in range(max(1, round(0.15 / dt_c))):
+                self._period(np.zeros(6), grip=None)
+
+            self._t0 = d.time
+            self._step = 0
+            self._dropped = False
+            self._fault = self._ctrl.fault  # a grasp the arm could not make aborts the trial
+            if check_reference and self._fault:  # the motion could not even start: say so
+                raise EnvError(
+                    f"the arm cannot make the grasp at its start pose "
+                    f"{np.round(p_start, 3).tolist()}: {self._fault}"
+                )
+            if check_reference:
+                why = reference_fault(m, d, self.reference, cfg.control_period, cfg.controller)
+                if why:
+                    raise EnvError(
+                        f"the arm cannot execute this reference from its start pose "
+                        f"{np.round(p_start, 3).tolist()}: {why}"
+                    )
+            self._command = np.zeros(6)
+            self._accel = np.zeros(6)
+            mujoco.mj_kinematics(m, d)
+            r_h, r_o, p_h, p_o = self._poses()
+            self._rel_rot0 = r_h.T @ r_o
+            self._rel_pos0 = r_h.T @ (p_o - p_h)
+            self._elastic0 = self.elastic_turn_deg()
+            # A grasp that failed (object not between the pads) ends the trial at once.
+            _, normal = split_frame(self._tactile.read_clean(d.sensordata, r_h))
+            if float(normal.sum(axis=1).min()) < 0.2 * self.gripper.force:
+                self._dropped = True
+            return self._observe()
+
+        # ------------------------------------------------------------------ stepping
+        except BaseException as exc:
+            # Half switched to the new trial (a grasp or reference the arm cannot execute):
+            # step() must not run on a mix of the old trial and the new one.
+            self.data = None
+            self._reset_failure = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+            raise
+
     def _period(self, twist: NDArray[np.float64], grip: float | None) -> None:
         """One control period; ``grip=None`` uses the gripper model, else a raw force (N).
 
@@ -609,6 +621,10 @@ class SlipEnv:
             GripperError: a force command to the constant-force gripper or out of range.
         """
         if self.data is None:
+            if self._reset_failure is not None:
+                raise EnvError(
+                    f"the last reset() failed ({self._reset_failure}); call reset() again"
+                )
             raise EnvError("call reset() before step()")
         tw = _check_twist(twist)
         assert self.gripper is not None

@@ -446,11 +446,12 @@ def resolve_objects(selection: str) -> list[ObjectSpec]:
     Raises:
         ObjectSpecError: empty selection or unknown name (the message lists valid names).
     """
-    items = [s.strip() for s in selection.split(",") if s.strip()]
-    if not items:
+    items = [s.strip() for s in selection.split(",")]
+    if not any(items) or not all(items):  # "" or "Domino,,Carrs": a name left out by mistake
+        what = "empty object selection" if not any(items) else "an empty name in"
         raise ObjectSpecError(
-            f"empty object selection {selection!r}; use one of {list(OBJECT_SETS)} or names "
-            f"from {sorted(ALL_OBJECTS)}"
+            f"{what} {selection!r}; use one of {list(OBJECT_SETS)} or names from "
+            f"{sorted(ALL_OBJECTS)}, separated by single commas"
         )
     out: list[ObjectSpec] = []
     for item in items:

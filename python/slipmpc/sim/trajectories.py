@@ -221,7 +221,7 @@ def reference_twists(
         profile: ``trapezoid`` | ``cubic`` | ``quintic``.
         start, goal: TCP positions (m), shape [3].
         params: trapezoid limits (default: the public code's 0.4 m/s, 0.4375 s).
-        time_stretch: ≥ 0.2; the same path executed ``time_stretch`` times slower
+        time_stretch: 0.2..100; the same path executed ``time_stretch`` times slower
             (velocities / k, accelerations / k²).
         yaw: wrist yaw rotation of ``tm2`` (rad).
         lift: apex height of ``tm3`` above the start/goal midpoint (m).
@@ -235,14 +235,15 @@ def reference_twists(
     profile = _check_name("profile", profile, PROFILES)
     p0 = check_position("start", start)
     p1 = check_position("goal", goal)
-    for key, val, lo in (
-        ("time_stretch", time_stretch, 0.2),
-        ("dt", dt, 1e-4),
-        ("hold", hold, 0.0),
-        ("lift", lift, 0.0),  # the apex of tm3 lies above the start/goal midpoint
+    for key, val, lo, hi in (
+        ("time_stretch", time_stretch, 0.2, 100.0),  # beyond: hours-long plans, GBs of twists
+        ("dt", dt, 1e-4, 1.0),
+        ("hold", hold, 0.0, 600.0),
+        ("lift", lift, 0.0, math.inf),  # the apex of tm3 lies above the start/goal midpoint
     ):
-        if not (is_real(val) and math.isfinite(val) and val >= lo):
-            raise TrajectoryError(f"{key} must be a finite number >= {lo}, got {val!r}")
+        if not (is_real(val) and math.isfinite(val) and lo <= val <= hi):
+            within = f">= {lo}" if hi == math.inf else f"in [{lo}, {hi}]"
+            raise TrajectoryError(f"{key} must be a finite number {within}, got {val!r}")
     if not (is_real(yaw) and math.isfinite(yaw)):
         raise TrajectoryError(f"yaw must be a finite angle in rad, got {yaw!r}")
     yaw, lift = float(yaw), float(lift)

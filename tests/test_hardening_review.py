@@ -1,0 +1,325 @@
+"""Findings of a second review of bad input, each pinned by a test that failed before its fix:
+results written over the data, models or object files they came from; a malformed split file
+that ended in a traceback; thresholds and counts the model commands took unchecked; output
+places only root's failed writes found unwritable; empty paths taken for the current directory;
+configuration errors that named the wrong range or field; gym arguments split into characters;
+an empty name in an object list dropped without a word; a video of size 0 that replaced an
+earlier one with nothing; a reset that failed half-way and left a world to step on."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import slipmpc
+from cli_checks import one_line_error
+from slipmpc.cli import main
+from slipmpc.gym import CarryEnv
+from slipmpc.result_files import OutputPathError, check_output, check_output_dir
+
+HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
+
+
+def data_file(path: Path) -> bytes:
+    """A file that starts like a data set (the checks refuse it before reading any of it)."""
+    content = HDF5_SIGNATURE + b"collected trials"
+    path.write_bytes(content)
+    return content
+
+
+def test_evaluate_models_never_writes_over_its_data(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    data = tmp_path / "trials.h5"
+    content = data_file(data)
+    assert main(["evaluate-models", "--data", str(data), "--out", str(data)]) == 2
+    assert "same file as the input --data" in one_line_error(
+        capsys.readouterr().err, "evaluate-models"
+    )
+    other = tmp_path / "other.h5"  # another data set is refused too
+    data_file(other)
+    assert main(["evaluate-models", "--data", str(data), "--out", str(other)]) == 2
+    assert "existing .h5 file" in capsys.readouterr().err
+    link = tmp_path / "report.json"  # the same file under a results name
+    link.symlink_to(data)
+    assert main(["evaluate-models", "--data", str(data), "--markdown", str(link)]) == 2
+    assert "same file as the input --data" in capsys.readouterr().err
+    assert data.read_bytes() == content
+
+
+@pytest.mark.parametrize(
+    ("text", "why"),
+    [
+        ("hello", "cannot read it"),
+        ("[1, 2]", "not a JSON object"),
+        ('{"train": 5, "val": [], "test": []}', "'train' is missing or not a list"),
+        ('{"train": ["a"], "val": ["b"]}', "'test' is missing"),
+        ('{"train": [1], "val": [], "test": []}', "'train' is missing or not a list of strings"),
+    ],
+)
+def test_a_malformed_split_file_is_a_one_line_error(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], text: str, why: str
+) -> None:
+    data = tmp_path / "trials.h5"
+    data_file(data)
+    split = tmp_path / "split.json"
+    split.write_text(text)
+    argv = ["evaluate-models", "--data", str(data), "--split", str(split), "--threshold", "0.5"]
+    assert main(argv) == 2
+    line = one_line_error(capsys.readouterr().err, "evaluate-models")
+    assert why in line
+    assert "split.json" in line
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["--threshold", "nan"],
+        ["--threshold", "1.5"],
+        ["--threshold", "-0.1"],
+        ["--threshold", "0"],
+        ["--threads", "0"],
+    ],
+)
+def test_evaluate_models_checks_thresholds_and_threads(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], argv: list[str]
+) -> None:
+    data = tmp_path / "trials.h5"
+    data_file(data)
+    with pytest.raises(SystemExit) as exc:
+        main(["evaluate-models", "--data", str(data), *argv])
+    assert exc.value.code == 2
+    assert f"argument {argv[0]}: expected" in capsys.readouterr().err
+
+
+def test_quantize_never_writes_its_report_over_a_model(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    pytest.importorskip("torch")
+    models = tmp_path / "models"
+    models.mkdir()
+    actp = models / "actp.onnx"
+    actp.write_bytes(b"a model")
+    assert main(["quantize", "--models", str(models), "--json", str(actp)]) == 2
+    assert "same file as the input --models" in one_line_error(capsys.readouterr().err, "quantize")
+    link = tmp_path / "report.json"
+    link.symlink_to(actp)
+    assert main(["quantize", "--models", str(models), "--json", str(link)]) == 2
+    assert "same file as the input --models" in capsys.readouterr().err
+    assert actp.read_bytes() == b"a model"
+
+
+@pytest.mark.parametrize("trials", ["0", "-5"])
+def test_quantize_takes_a_positive_number_of_trials(
+    capsys: pytest.CaptureFixture[str], trials: str
+) -> None:
+    pytest.importorskip("torch")
+    with pytest.raises(SystemExit) as exc:
+        main(["quantize", "--trials", trials])
+    assert exc.value.code == 2
+    assert "argument --trials: expected a positive integer" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("suffix", [".h5", ".onnx", ".toml"])
+def test_results_are_not_written_over_data_models_or_objects(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], suffix: str
+) -> None:
+    target = tmp_path / f"input{suffix}"
+    target.write_bytes(b"not a result")
+    argv = ["run", "--controller", "open-loop", "--object", "Domino", "--json", str(target)]
+    assert main(argv) == 2
+    assert f"existing {suffix} file" in one_line_error(capsys.readouterr().err, "run")
+    assert target.read_bytes() == b"not a result"
+    # A new file of such a name, or an existing result file, is written as before.
+    assert check_output(tmp_path / f"new{suffix}") == tmp_path / f"new{suffix}"
+    (tmp_path / "old.json").write_text("{}")
+    assert check_output(tmp_path / "old.json") == tmp_path / "old.json"
+
+
+@pytest.mark.skipif(
+    os.geteuid() != 0 or not Path("/sys/kernel").is_dir(),
+    reason="root, for whom os.access says yes to /sys, and a mounted sysfs",
+)
+def test_places_where_no_file_can_be_created_are_found_before_the_work() -> None:
+    with pytest.raises(OutputPathError, match="cannot create files in '/sys'"):
+        check_output("/sys/result.json", "--json")
+    with pytest.raises(OutputPathError, match=r"cannot create files in '/sys'.*a directory"):
+        check_output_dir("/sys/results", "--out")
+    assert not Path("/sys/result.json").exists()
+
+
+def test_empty_paths_are_refused_not_taken_for_here(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    for argv in (
+        ["experiment", "table2", "--out", ""],
+        ["run", "--controller", "proactive", "--object", "Domino", "--models-dir", ""],
+    ):
+        with pytest.raises(SystemExit) as exc:
+            main(argv)
+        assert exc.value.code == 2
+        assert "expected a path, got an empty one" in capsys.readouterr().err
+    with pytest.raises(OutputPathError, match="an empty path"):
+        check_output_dir("", "--out")
+    with pytest.raises(slipmpc.ModelFileError, match="models_dir is empty"):
+        slipmpc.ProactiveController.from_pretrained(models_dir="")
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "says"),
+    [
+        ("threshold", 5e-324, "must be in [1e-6, 1], got 5e-324"),
+        ("momentum", 0.9995, "must be in [0, 0.999], got 0.9995"),
+        ("lower", [0.1] * 6, "lower: every component must be < 0"),
+        ("upper", [-0.1] * 6, "upper: every component must be > 0"),
+    ],
+)
+def test_config_errors_say_the_real_range_and_the_field(
+    field: str, value: object, says: str
+) -> None:
+    with pytest.raises(slipmpc.ParameterError) as exc:
+        slipmpc.OptimiserConfig(**{field: value})
+    assert says in str(exc.value)
+
+
+def test_gym_arguments_are_checked_and_one_name_is_one_name() -> None:
+    env = CarryEnv(objects="Domino", motions="TM-1", profiles="cubic")
+    assert (env.motions, env.profiles) == (("tm1",), ("cubic",))
+    with pytest.raises(TypeError, match="reward must be a RewardWeights"):
+        CarryEnv(reward={"drop": 1.0})  # type: ignore[arg-type]
+    with pytest.raises(TypeError, match="rate_limit must be True or False"):
+        CarryEnv(rate_limit="no")  # type: ignore[arg-type]
+    env.reset(seed=0)
+    for action in (np.zeros(6, dtype=complex), np.zeros(6, dtype=bool)):
+        with pytest.raises(ValueError, match="finite real numbers, got dtype"):
+            env.step(action)
+    env.step(np.zeros(6, dtype=np.int64))  # integers are numbers
+    env.close()
+
+
+def test_an_empty_name_in_an_object_list_is_refused_not_dropped(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "trials.h5"
+    argv = ["collect", "--trials", "1", "--out", str(out), "--objects", "Domino,,Carrs"]
+    assert main(argv) == 2
+    assert "an empty name in 'Domino,,Carrs'" in one_line_error(capsys.readouterr().err, "collect")
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("option", "value"),
+    [
+        ("--motions", "TM-1,,TM-3"),
+        ("--profiles", "cubic,"),
+        ("--controllers", ","),
+        ("--motions", "TM-1,tm1"),
+    ],
+)
+def test_an_empty_name_in_a_list_option_is_refused_not_dropped(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], option: str, value: str
+) -> None:
+    name = "tune" if option == "--controllers" else "table1"
+    assert main(["experiment", name, "--out", str(tmp_path / "out"), option, value]) == 2
+    line = one_line_error(capsys.readouterr().err, "experiment")
+    assert line.endswith(
+        "more than once in 'TM-1,tm1'" if value == "TM-1,tm1" else "separated by single commas"
+    )
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_bad_video_size_quality_or_rate_is_refused_and_keeps_the_old_file(
+    tmp_path: Path,
+) -> None:
+    from slipmpc.video import VideoError, VideoWriter
+
+    keep = tmp_path / "keep.mp4"
+    keep.write_bytes(b"an earlier video")
+    for size in ((0, 0), (-2, 4), (10**6, 10**6), "64x48", (64.0, 48.0), (True, 2)):
+        with pytest.raises(VideoError, match=r"size must be \(width, height\), integers"):
+            VideoWriter(keep, 20, size)  # type: ignore[arg-type]
+    for quality in (0, -5, 100, float("nan")):
+        with pytest.raises(VideoError, match=r"quality must be a number in \(0, 10\]"):
+            VideoWriter(keep, 20, (64, 48), quality)
+    for fps in (True, "20", 0.0):
+        with pytest.raises(VideoError, match="fps must be a number"):
+            VideoWriter(keep, fps, (64, 48))  # type: ignore[arg-type]
+    assert keep.read_bytes() == b"an earlier video"
+    # A GIF's delays are hundredths of a second: 30 fps would play at 33.3, 200 at 100.
+    for fps in (30, 200):
+        with pytest.raises(VideoError, match="100/n fps"):
+            VideoWriter(tmp_path / "x.gif", fps, (64, 48))
+    with VideoWriter(tmp_path / "x.gif", 20, (64, 48)) as gif:
+        gif.write(np.zeros((48, 64, 3), np.uint8))
+    # No frame: an error, the old file kept and nothing left beside it.
+    writer = VideoWriter(keep, 20, (64, 48))
+    with pytest.raises(VideoError, match="no frame was written"):
+        writer.close()
+    assert keep.read_bytes() == b"an earlier video"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.mp4", "x.gif"]
+
+
+def test_a_reset_that_fails_half_way_leaves_nothing_to_step_on() -> None:
+    from slipmpc.sim.env import EnvError, SlipEnv
+
+    env = SlipEnv()
+    env.reset("Domino")
+    for _ in range(5):
+        env.step(np.zeros(6))
+    spin = np.tile([0.0, 0.0, 0.0, 0.0, 0.0, 2.4], (5, 1))  # beyond the arm's wrist
+    with pytest.raises(EnvError):
+        env.reset("Rice", yaw=1.0, reference=spin)
+    with pytest.raises(EnvError, match=r"the last reset\(\) failed \(.*\); call reset\(\) again"):
+        env.step(np.zeros(6))
+    env.reset("Domino")  # a good reset makes it usable again
+    env.step(np.zeros(6))
+    for reference in (np.zeros((5, 6), complex), np.zeros((5, 6), bool), [["0.01"] * 6] * 5):
+        with pytest.raises(EnvError, match=r"reference must be real numbers \[T, 6\], got dtype"):
+            env.reset("Domino", reference=reference)  # type: ignore[arg-type]
+
+
+def test_time_stretch_has_an_upper_bound() -> None:
+    from slipmpc.sim.trajectories import TrajectoryError, reference_twists
+
+    with pytest.raises(TrajectoryError, match=r"time_stretch must be a finite number in \[0.2"):
+        reference_twists("tm1", "trapezoid", time_stretch=1e9)
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "says"),
+    [
+        ("seed", None, "seed must be a non-negative integer"),
+        ("seed", -1, "seed must be a non-negative integer"),
+        ("grip_force", float("nan"), "grip_force must be a positive number"),
+        ("grip_force", "10", "grip_force must be a positive number"),
+        ("grip_force", 0.0, "grip_force must be a positive number"),
+        ("effects", "x", "effects must be a slipmpc.sim.randomise.TrialEffects"),
+    ],
+)
+def test_a_trial_spec_checks_its_fields_when_built(field: str, value: object, says: str) -> None:
+    from slipmpc.eval.runner import TrialSpec
+
+    with pytest.raises(ValueError, match=says):
+        TrialSpec("Domino", **{field: value})  # type: ignore[arg-type]
+    assert TrialSpec("Domino", seed=np.int64(3), grip_force=12).seed == 3
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["demo", "--plot", "plots/"],
+        ["run", "--controller", "open-loop", "--json", ""],
+        ["run", "--controller", "open-loop", "--video", "."],
+        ["robot", "--json", "results/"],
+    ],
+)
+def test_a_file_option_given_a_directory_path_is_refused(
+    capsys: pytest.CaptureFixture[str], argv: list[str]
+) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    assert "expected the path of a file (e.g. plots/trial.png)" in capsys.readouterr().err
