@@ -250,6 +250,15 @@ impl OptimiserConfig {
                 &format!("every component must be in [0, 100] (component {j})"),
             )?;
         }
+        // A zero component leaves that coordinate as planned; all six zero would sample the
+        // reference alone, a search that cannot find anything.
+        if self.initial_std.iter().all(|&s| s == 0.0) {
+            return Err(SlipMpcError::parameter(
+                "initial_std",
+                "must have at least one component > 0 (all zero samples only the reference)",
+                "[0, 0, 0, 0, 0, 0]",
+            ));
+        }
         self.validate_bounds()
     }
 
@@ -1193,6 +1202,10 @@ mod tests {
             },
             OptimiserConfig {
                 initial_std: [f64::NAN; 6],
+                ..OptimiserConfig::default()
+            },
+            OptimiserConfig {
+                initial_std: [0.0; 6],
                 ..OptimiserConfig::default()
             },
             // ±inf turned the bound off; 1e300 became inf in f32.

@@ -4,7 +4,9 @@ that ended in a traceback; thresholds and counts the model commands took uncheck
 places only root's failed writes found unwritable; empty paths taken for the current directory;
 configuration errors that named the wrong range or field; gym arguments split into characters;
 an empty name in an object list dropped without a word; a video of size 0 that replaced an
-earlier one with nothing; a reset that failed half-way and left a world to step on."""
+earlier one with nothing; a reset that failed half-way and left a world to step on; a goal
+with a negative x read as an option; a reference that carries nothing; an optimiser that could
+sample nothing but the reference."""
 
 from __future__ import annotations
 
@@ -323,3 +325,49 @@ def test_a_file_option_given_a_directory_path_is_refused(
         main(argv)
     assert exc.value.code == 2
     assert "expected the path of a file (e.g. plots/trial.png)" in capsys.readouterr().err
+
+
+def test_a_position_with_a_negative_first_coordinate_is_a_value_not_an_option(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    from slipmpc.arguments import join_negative_positions
+
+    assert join_negative_positions(["run", "--goal", "-0.1,0.4,0.3", "--start", ".5,0,.3"]) == [
+        "run",
+        "--goal=-0.1,0.4,0.3",
+        "--start",
+        ".5,0,.3",
+    ]
+    # Not a position: left for argparse to refuse; after `--` nothing is touched.
+    assert join_negative_positions(["--goal", "--seed", "1"]) == ["--goal", "--seed", "1"]
+    assert join_negative_positions(["--", "--goal", "-1"]) == ["--", "--goal", "-1"]
+    # Parsed as the goal, so the error is about the goal's value, not "expected one argument".
+    argv = ["run", "--controller", "open-loop", "--object", "Domino", "--goal", "-5,0,0.3"]
+    assert main(argv) == 2
+    assert "goal (-5, 0, 0.3) m is beyond the arm's reach" in one_line_error(
+        capsys.readouterr().err, "run"
+    )
+
+
+@pytest.mark.parametrize(
+    ("motion", "goal"),
+    [("tm1", (0.5, 0.0, 0.3)), ("tm2", (0.5, 0.0009, 0.3)), ("tm3", (0.5, 0.0, 0.3))],
+)
+def test_a_reference_that_carries_nothing_is_refused(
+    motion: str, goal: tuple[float, float, float]
+) -> None:
+    from slipmpc.sim.trajectories import TrajectoryError, reference_twists
+
+    start = (0.5, 0.0, 0.3)
+    lift = {"lift": 0.0} if motion == "tm3" else {}
+    with pytest.raises(TrajectoryError, match="must carry the object at least 1 mm"):
+        reference_twists(motion, "trapezoid", start, goal, **lift)  # type: ignore[arg-type]
+    # 1 mm is enough (and TM-3's lift alone makes a path).
+    far = (0.501, 0.0, 0.3) if motion != "tm3" else goal
+    assert reference_twists(motion, "trapezoid", start, far).shape[1] == 6
+
+
+def test_an_optimiser_that_can_sample_nothing_but_the_reference_is_refused() -> None:
+    with pytest.raises(ValueError, match="at least one component > 0"):
+        slipmpc.OptimiserConfig(initial_std=0.0)
+    assert slipmpc.OptimiserConfig(initial_std=[0.03, 0, 0, 0, 0, 0]).initial_std[0] == 0.03

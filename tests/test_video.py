@@ -227,3 +227,15 @@ def test_without_the_gl_library_the_error_is_one_line_naming_the_package(tmp_pat
     else:
         assert r.returncode == 0, r.stderr
         assert probe_video(out).frames > 10
+
+
+def test_a_tagged_job_is_named_and_titled_with_its_tag() -> None:
+    from slipmpc.eval.experiments import ABLATION
+    from slipmpc.eval.videos import trial_title
+
+    spec = TrialSpec("Domino", "tm1", "trapezoid", seed=3)
+    plain = video_name(4, "proactive", spec)
+    ablation = video_name(4, "proactive", spec, tag=ABLATION)
+    assert plain == "004_proactive_Domino_TM-1_trapezoid_seed3.mp4"
+    assert ablation == "004_proactive_projection-only_Domino_TM-1_trapezoid_seed3.mp4"
+    assert trial_title("proactive", spec, ABLATION).startswith("proactive (projection-only): ")

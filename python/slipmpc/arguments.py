@@ -5,7 +5,13 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
+from collections.abc import Sequence
 from pathlib import Path
+
+#: Options whose value is a position (``x,y,z``), which may start with a minus sign.
+POSITION_OPTIONS = frozenset({"--start", "--goal"})
+_NEGATIVE_VALUE = re.compile(r"-\.?\d")
 
 
 def position(text: str) -> tuple[float, float, float]:
@@ -22,6 +28,30 @@ def position(text: str) -> tuple[float, float, float]:
             f"expected three finite numbers 'x,y,z' in metres (e.g. 0.4,-0.3,0.3), got {text!r}"
         )
     return (vals[0], vals[1], vals[2])
+
+
+def join_negative_positions(argv: Sequence[str]) -> list[str]:
+    """``--goal -0.5,0,0.3`` → ``--goal=-0.5,0,0.3``.
+
+    argparse takes a value that starts with ``-`` and is not a plain number for another
+    option ("expected one argument"); a position with a negative first coordinate is such a
+    value, so it is joined to its option before parsing. Tokens after ``--`` are left alone.
+    """
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        token = argv[i]
+        if token == "--":
+            out.extend(argv[i:])
+            break
+        nxt = argv[i + 1] if i + 1 < len(argv) else ""
+        if token in POSITION_OPTIONS and _NEGATIVE_VALUE.match(nxt):
+            out.append(f"{token}={nxt}")
+            i += 2
+            continue
+        out.append(token)
+        i += 1
+    return out
 
 
 def _integer(text: str, low: int, expected: str) -> int:

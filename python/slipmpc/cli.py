@@ -18,7 +18,14 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from slipmpc.arguments import file_path, name_list, nonneg_int, position, positive_int
+from slipmpc.arguments import (
+    file_path,
+    join_negative_positions,
+    name_list,
+    nonneg_int,
+    position,
+    positive_int,
+)
 from slipmpc.arguments import path as arg_path
 from slipmpc.model_files import DEFAULT_VARIANT, PRECISIONS, VARIANTS
 from slipmpc.result_files import write_json
@@ -210,7 +217,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from slipmpc.arguments import check_ensemble_flag
     from slipmpc.control.baselines import SlipDetector
     from slipmpc.control.factory import check_controller, make_controller
-    from slipmpc.eval.runner import TrialSpec, run_trial
+    from slipmpc.eval.runner import TrialSpec, motion_label, run_trial
     from slipmpc.sim.env import SlipEnv
     from slipmpc.sim.trajectories import DEFAULT_GOAL, DEFAULT_START
 
@@ -251,7 +258,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print(written(args.video, rec.frames, replaces), file=sys.stderr)
     m = log.metrics
     print(
-        f"{name} on {spec.object_name}, {spec.motion.upper()} {spec.profile}: RTS {m.rts}, "
+        f"{name} on {spec.object_name}, {motion_label(spec.motion)} {spec.profile}: RTS {m.rts}, "
         f"MOR {m.mor_deg:.2f} deg, DRT {m.drt:.3f}, ROV {m.rov:.4f}, ET {m.et_ms:.2f} ms"
         + (", object DROPPED" if m.dropped else "")
         + (f", motion ABORTED: {m.fault}" if m.fault else "")
@@ -272,12 +279,12 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     """Each controller carries one test object (default: Domino on TM-3 cubic, where it slips in
     open loop)."""
     from slipmpc.eval.demo import metrics_table, run_demo, save_demo_plot
-    from slipmpc.eval.runner import TrialSpec
+    from slipmpc.eval.runner import TrialSpec, motion_label
 
     obj = _resolve_object(args.object)
     spec = TrialSpec(obj, args.motion, args.profile, seed=args.seed)
     logs, wall = run_demo(_settings(args), spec)
-    what = f"{spec.motion.upper().replace('TM', 'TM-')} {spec.profile}"
+    what = f"{motion_label(spec.motion)} {spec.profile}"
     print(f"{spec.object_name} carried on {what} by each controller ({wall:.1f} s):\n")
     print(metrics_table(logs))
     path = save_demo_plot(logs, args.plot)
@@ -575,7 +582,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``slipmpc`` command; returns the exit status."""
     ap = build_parser()
-    argv = list(sys.argv[1:] if argv is None else argv)
+    argv = join_negative_positions(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in DELEGATED:  # their own argparse parses the rest (incl. --help)
         command = argv[0]
         handler: Handler = _delegate(DELEGATED[command])

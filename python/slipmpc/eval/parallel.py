@@ -134,7 +134,9 @@ class _Worker:
 
             from .videos import trial_title
 
-            with TrialRecorder(job.video, title=trial_title(job.controller, job.spec)) as rec:
+            with TrialRecorder(
+                job.video, title=trial_title(job.controller, job.spec, job.tag)
+            ) as rec:
                 log = run_trial(self.env, controller, job.spec, self.monitor, on_step=rec)
         else:
             log = run_trial(self.env, controller, job.spec, self.monitor)

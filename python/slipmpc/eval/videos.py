@@ -20,15 +20,22 @@ VIDEO_DIR = "videos"
 """The folder under an experiment's ``--out`` that holds its videos."""
 
 
-def trial_title(controller: str, spec: TrialSpec) -> str:
-    """``proactive: Domino, TM-1 trapezoid, seed 0``: the first line of a video's overlay."""
+def trial_title(controller: str, spec: TrialSpec, tag: str = "") -> str:
+    """``proactive: Domino, TM-1 trapezoid, seed 0``: the first line of a video's overlay;
+    a job's ``tag`` (e.g. Table 1's ablation) follows the controller in brackets."""
     task = f"{spec.object_name}, {motion_label(spec.motion)} {spec.profile}"
-    return f"{controller}: {task}, seed {spec.seed}"
+    who = f"{controller} ({tag})" if tag else controller
+    return f"{who}: {task}, seed {spec.seed}"
 
 
-def video_name(index: int, controller: str, spec: TrialSpec, ext: str = ".mp4") -> str:
-    """The file name of job ``index``'s video (letters, digits, ``-`` and ``_`` only)."""
-    parts = (controller, spec.object_name, motion_label(spec.motion), spec.profile)
+def video_name(
+    index: int, controller: str, spec: TrialSpec, ext: str = ".mp4", tag: str = ""
+) -> str:
+    """The file name of job ``index``'s video (letters, digits, ``-`` and ``_`` only); a job's
+    ``tag`` follows the controller, so that the ablation's video is not named like the
+    proactive controller's."""
+    who = (controller, tag) if tag else (controller,)
+    parts = (*who, spec.object_name, motion_label(spec.motion), spec.profile)
     slug = "_".join(re.sub(r"[^A-Za-z0-9-]+", "-", p).strip("-") for p in parts)
     return f"{index:03d}_{slug}_seed{spec.seed}{ext}"
 
@@ -38,7 +45,7 @@ def with_videos(jobs: Sequence[Job], folder: Path, n: int, ext: str = ".mp4") ->
     if n < 0:
         raise ValueError(f"the number of videos must be >= 0, got {n}")
     return [
-        replace(job, video=str(folder / video_name(i, job.controller, job.spec, ext)))
+        replace(job, video=str(folder / video_name(i, job.controller, job.spec, ext, job.tag)))
         if i < n
         else job
         for i, job in enumerate(jobs)

@@ -72,6 +72,10 @@ REACH_RADIUS = 0.85
 #: from the base axis at heights 0.1–0.45 m, closer in higher up).
 REACH_HEIGHT = (0.0, 0.9)
 
+#: Shortest path a reference may have (m): below it the start is on the goal, a trial with
+#: nothing to carry (and, for TM-2, a wrist turn with no path to time it by).
+MIN_PATH_LENGTH = 0.001
+
 
 class TrajectoryError(ValueError):
     """Invalid profile/motion name or trajectory parameter."""
@@ -256,6 +260,14 @@ def reference_twists(
     else:
         apex = 0.5 * (p0 + p1) + np.array([0.0, 0.0, lift])
         segs = [_Segment(apex - p0, 0.0, 0.0), _Segment(p1 - apex, 0.0, 0.0)]
+    length = sum(float(np.linalg.norm(s.dpos)) for s in segs)
+    if length < MIN_PATH_LENGTH:
+        raise TrajectoryError(
+            f"{motion.upper().replace('TM', 'TM-')}'s path from start to goal is "
+            f"{length * 1e3:.3g} mm long: a reference must carry the object at least "
+            f"{MIN_PATH_LENGTH * 1e3:g} mm (give a goal "
+            f"further from the start{', or a lift > 0' if motion == 'tm3' else ''})"
+        )
     floor = 4 * dt
     natural = [trapezoid_duration(float(np.linalg.norm(s.dpos)), prm) for s in segs]
     segs = [
