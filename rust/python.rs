@@ -180,6 +180,26 @@ impl FloatInput {
             raw.call_method1("astype", (numpy.getattr("float64")?,))?
                 .cast_into::<PyUntypedArray>()?
         };
+        // numpy.ma keeps the hidden values in the data: computing on them would use what the
+        // caller marked as missing. Only subclasses can carry a mask; a plain ndarray pays one
+        // type comparison.
+        if !weak && !obj.get_type().is(py.get_type::<PyUntypedArray>()) && obj.hasattr("mask")? {
+            let masked: usize = py
+                .import("numpy")?
+                .getattr("ma")?
+                .call_method1("count_masked", (obj,))?
+                .extract()?;
+            if masked > 0 {
+                return Err(SlipMpcError::DType {
+                    what: what.to_owned(),
+                    got: format!(
+                        "a masked array with {masked} masked entries (fill them first, e.g. \
+                         numpy.ma.filled(x, value))"
+                    ),
+                }
+                .into());
+            }
+        }
         let shape = array.shape().to_vec();
         let dtype = array.dtype();
         let data = if dtype.is_equiv_to(&numpy::dtype::<f64>(py)) {

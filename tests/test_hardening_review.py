@@ -244,7 +244,7 @@ def test_a_bad_video_size_quality_or_rate_is_refused_and_keeps_the_old_file(
         with pytest.raises(VideoError, match=r"size must be \(width, height\), integers"):
             VideoWriter(keep, 20, size)  # type: ignore[arg-type]
     for quality in (0, -5, 100, float("nan")):
-        with pytest.raises(VideoError, match=r"quality must be a number in \(0, 10\]"):
+        with pytest.raises(VideoError, match=r"quality must be a number in \[1, 10\]"):
             VideoWriter(keep, 20, (64, 48), quality)
     for fps in (True, "20", 0.0):
         with pytest.raises(VideoError, match="fps must be a number"):
@@ -371,3 +371,157 @@ def test_an_optimiser_that_can_sample_nothing_but_the_reference_is_refused() -> 
     with pytest.raises(ValueError, match="at least one component > 0"):
         slipmpc.OptimiserConfig(initial_std=0.0)
     assert slipmpc.OptimiserConfig(initial_std=[0.03, 0, 0, 0, 0, 0]).initial_std[0] == 0.03
+
+
+# --------------------------------------------------------------- a review of the Python API
+def test_env_config_bounds_its_rates_and_checks_its_parts() -> None:
+    from slipmpc.sim.env import EnvConfig, EnvError, SlipEnv
+
+    with pytest.raises(EnvError, match=r"timestep must be in \[0.0001, 0.01\] s"):
+        EnvConfig(timestep=1e-6)  # 50 000 MuJoCo steps a period: a reset that never ends
+    with pytest.raises(EnvError, match=r"tactile must be a slipmpc\.sim\.tactile\.TactileConfig"):
+        EnvConfig(tactile=None)  # type: ignore[arg-type]
+    with pytest.raises(EnvError, match="config must be an EnvConfig"):
+        SlipEnv({"timestep": 0.002})  # type: ignore[arg-type]
+    with pytest.raises(EnvError, match=r"grasp_depth 0\.2 m must be less than Domino's height"):
+        SlipEnv(EnvConfig(grasp_depth=0.2)).reset("Domino")
+    with pytest.raises(EnvError, match="check_reference must be True or False"):
+        SlipEnv().reset("Domino", check_reference="no")  # type: ignore[arg-type]
+
+
+def test_the_mhz2_with_no_force_given_says_which_force_it_could_not_take() -> None:
+    from slipmpc.sim.env import SlipEnv
+    from slipmpc.sim.gripper import GripperError
+
+    with pytest.raises(GripperError, match=r"Domino's gentle grasp, .* N \(the grip force when"):
+        SlipEnv().reset("Domino", gripper="mhz2")
+
+
+def test_joint_speed_helpers_check_the_twist_they_are_given() -> None:
+    from slipmpc.sim.env import EnvError, SlipEnv
+
+    env = SlipEnv()
+    env.reset("Domino")
+    with pytest.raises(EnvError, match="twist must be finite"):
+        env.slow_to_joint_limits(np.full(6, np.nan))  # was passed on as "not slowed"
+    with pytest.raises(EnvError, match=r"margin must be a number in \(0, 1\]"):
+        env.joint_speed_scale(np.full(6, 0.1), margin=float("nan"))
+    with pytest.raises(EnvError, match=r"shape \(6,\)"):
+        env.joint_speed_scale(np.zeros(5))
+    slowed, was = env.slow_to_joint_limits([0.1, 0, 0, 0, 0, 0])
+    assert isinstance(slowed, np.ndarray)
+    assert not was
+
+
+def test_a_reference_is_bounded_in_time_and_its_params_typed() -> None:
+    from slipmpc.sim.trajectories import TrajectoryError, TrapezoidParams, reference_twists
+
+    with pytest.raises(TrajectoryError, match="at most 600 s"):
+        reference_twists(params=TrapezoidParams(v_max=1e-6))  # 600 MB of twists, before
+    with pytest.raises(TrajectoryError, match="params must be a TrapezoidParams"):
+        reference_twists(params={"v_max": 0.3})  # type: ignore[arg-type]
+    with pytest.raises(TrajectoryError, match=r"yaw must be a finite angle in \[-2π, 2π\]"):
+        reference_twists("tm2", yaw=1e6)
+    assert TrapezoidParams(v_max=np.float32(0.25)).v_max == pytest.approx(0.25)
+
+
+def test_random_motions_check_their_arguments() -> None:
+    from slipmpc.sim.trajectories import TrajectoryError, random_smooth_motion
+
+    start = np.array([0.4, -0.3, 0.3])
+    with pytest.raises(TrajectoryError, match=r"rng must be a numpy\.random\.Generator"):
+        random_smooth_motion(0, start)  # type: ignore[arg-type]
+    with pytest.raises(TrajectoryError, match="start must have shape"):
+        random_smooth_motion(np.random.default_rng(0), np.array([0.4, 0.3]))
+    with pytest.raises(TrajectoryError, match="dt must be"):
+        random_smooth_motion(np.random.default_rng(0), start, dt=0.0)
+
+
+def test_a_robot_task_checks_every_field() -> None:
+    from slipmpc.robot import Task
+
+    ref = np.zeros((3, 6))
+    for kwargs, says in (
+        ({"reference": ref * (1 + 2j)}, "must be real numbers"),
+        ({"reference": [["1"] * 6]}, "must be real numbers"),
+        ({"reference": np.zeros((3, 6), bool)}, "must be real numbers"),
+        ({"grip_force": float("nan")}, "grip_force must be a finite number of N >= 0"),
+        ({"grip_force": -5.0}, "grip_force must be a finite number of N >= 0"),
+        ({"safe_force": float("nan")}, "safe_force must be a number of N > 0"),
+        ({"seed": -1}, "seed must be an integer >= 0"),
+        ({"dt": 1e-300}, r"dt must be a control period in \[0.001, 1\] s"),
+        ({"dt": True}, r"dt must be a control period"),
+        ({"object_name": 5}, "object_name must be a str"),
+    ):
+        args = {"reference": ref, **kwargs}
+        with pytest.raises(ValueError, match=says):
+            Task(**args)  # type: ignore[arg-type]
+    task = Task(ref, dt=np.float32(0.05), max_steps=np.int64(5), seed=np.int64(2))
+    assert (task.dt, task.steps, task.seed) == (pytest.approx(0.05), 5, 2)
+
+
+def test_loop_config_flags_are_strict() -> None:
+    from slipmpc.robot import LoopConfig
+
+    with pytest.raises(ValueError, match="handle_signals must be True or False"):
+        LoopConfig(handle_signals="no")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="step_timeout"):
+        LoopConfig(step_timeout=True)
+    with pytest.raises(ValueError, match="stop_bounds must be a StopBounds"):
+        LoopConfig(stop_bounds={})  # type: ignore[arg-type]
+
+
+def test_an_object_size_must_be_written_in_order() -> None:
+    from slipmpc.sim.objects import ObjectSpec, ObjectSpecError
+
+    with pytest.raises(ObjectSpecError, match=r"size must be a list \[x, y, z\]"):
+        ObjectSpec("B", {0.12, 0.05, 0.18}, 0.3)  # type: ignore[arg-type]
+    assert ObjectSpec("B", np.array([0.12, 0.05, 0.18]), 0.3).size == (0.12, 0.05, 0.18)
+
+
+def test_a_broken_model_file_is_an_error_not_a_quiet_fallback(tmp_path: Path) -> None:
+    from slipmpc.model_files import ModelFileError, default_models_dir
+
+    for f in default_models_dir().glob("*.onnx"):
+        (tmp_path / f.name).symlink_to(f)
+    ensemble = tmp_path / "actp_rollout_slip_ensemble_int8.onnx"
+    ensemble.unlink()
+    ensemble.symlink_to(tmp_path / "nowhere.onnx")
+    with pytest.raises(ModelFileError, match="is a link to nothing"):
+        slipmpc.ProactiveController.from_pretrained(tmp_path)
+    ensemble.unlink()
+    ensemble.mkdir()
+    with pytest.raises(ModelFileError, match="is not a file"):
+        slipmpc.ProactiveController.from_pretrained(tmp_path)
+    with pytest.raises(ModelFileError, match="models_dir must be a directory path"):
+        slipmpc.ProactiveController.from_pretrained(5)  # type: ignore[arg-type]
+
+
+def test_a_masked_input_with_masked_entries_is_refused() -> None:
+    ctl = slipmpc.ReactiveTrajectoryController.from_pretrained()
+    t, r, x, o = np.zeros((10, 48)), np.zeros((10, 6)), np.zeros((10, 6)), np.zeros(6)
+    with pytest.raises(slipmpc.DTypeError, match="a masked array with 480 masked entries"):
+        ctl.step(np.ma.masked_array(t, mask=True), r, x, o)
+    assert ctl.step(np.ma.masked_array(t), r, x, o).command.shape == (6,)  # nothing masked
+
+
+def test_video_quality_and_unreadable_videos_are_video_errors(tmp_path: Path) -> None:
+    from slipmpc.video import VideoError, VideoWriter, probe_video
+
+    with pytest.raises(VideoError, match=r"quality must be a number in \[1, 10\]"):
+        VideoWriter(tmp_path / "q.gif", 20, (64, 48), quality=0.5)
+    text = tmp_path / "t.gif"
+    text.write_text("not a picture")
+    with pytest.raises(VideoError, match=r"does not decode as a \.gif video"):
+        probe_video(text)
+    with pytest.raises(VideoError, match="no video at"):
+        probe_video(tmp_path / "none.gif")
+
+
+def test_gym_refuses_options_and_lists_of_the_wrong_type() -> None:
+    with pytest.raises(TypeError, match="options must be a dict"):
+        CarryEnv().reset(options="Domino")  # type: ignore[arg-type]
+    with pytest.raises(TypeError, match="objects must be a name or a list of names"):
+        CarryEnv(objects=5)  # type: ignore[arg-type]
+    with pytest.raises(TypeError, match="render_config must be a RenderConfig"):
+        CarryEnv(render_config="x")  # type: ignore[arg-type]

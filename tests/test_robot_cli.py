@@ -101,8 +101,10 @@ def test_a_franky_sim_run_from_the_command_line(
     collect(trials=1, out=rec, objects=[get_object("Domino")], seed=2, workers=1, progress=False)
     out = tmp_path / "run.json"
     argv = ["robot", "--backend", "franky-sim", "--tactile-replay", str(rec), "--json", str(out)]
-    # franky-sim runs at 0.5-0.9 of the wall clock on this 2-core machine: time to catch up
-    assert main([*argv, "--extra-time", "10"]) == 0
+    # franky-sim runs at 0.5-0.9 of the wall clock on this 2-core machine, less on a loaded
+    # one (0.3 once, when the step limit of 10 s extra ran out): time to catch up. The run
+    # ends when the hand arrives, so the allowance costs nothing when the server keeps up.
+    assert main([*argv, "--extra-time", "60"]) == 0
     text = capsys.readouterr().out
     assert "franky-sim at 127." in text
     assert "command latency" in text

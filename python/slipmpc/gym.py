@@ -72,6 +72,7 @@ not dropped, never beyond 6°).
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any, SupportsFloat
 
@@ -266,6 +267,17 @@ class CarryEnv(gym.Env[dict[str, Any], NDArray[Any]]):
         if gripper not in ("franka", "mhz2"):
             raise ValueError(f"gripper must be 'franka' or 'mhz2', got {gripper!r}")
         self.render_mode = render_mode
+        for key, value in (("objects", objects), ("motions", motions), ("profiles", profiles)):
+            if not isinstance(value, str | Iterable):
+                raise TypeError(
+                    f"{key} must be a name or a list of names, got {type(value).__name__} {value!r}"
+                )
+        for key, cfg, kind in (
+            ("env_config", env_config, EnvConfig),
+            ("render_config", render_config, RenderConfig),
+        ):
+            if cfg is not None and not isinstance(cfg, kind):
+                raise TypeError(f"{key} must be a {kind.__name__} or None, got {cfg!r}")
         if isinstance(objects, str):
             self.objects: tuple[ObjectSpec, ...] = tuple(resolve_objects(objects))
         else:
@@ -333,6 +345,11 @@ class CarryEnv(gym.Env[dict[str, Any], NDArray[Any]]):
     ) -> tuple[dict[str, NDArray[np.float32]], dict[str, Any]]:
         """Grasp a packet at the start pose; returns the first observation and ``info``."""
         super().reset(seed=seed)
+        if options is not None and not isinstance(options, Mapping):
+            raise TypeError(
+                f"options must be a dict with keys from {list(RESET_OPTIONS)} or None, got "
+                f"{type(options).__name__} {options!r}"
+            )
         opts = dict(options or {})
         unknown = sorted(set(opts) - set(RESET_OPTIONS))
         if unknown:

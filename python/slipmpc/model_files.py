@@ -52,6 +52,7 @@ stamp (written before it existed) are refused: nothing could tell them from corr
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -180,6 +181,11 @@ def models_dir_or_default(models_dir: str | Path | None) -> Path:
     """
     if models_dir is None:
         return default_models_dir()
+    if not isinstance(models_dir, str | os.PathLike) or isinstance(models_dir, bytes):
+        raise ModelFileError(
+            f"models_dir must be a directory path (str or os.PathLike) or None for the shipped "
+            f"models, got {type(models_dir).__name__} {models_dir!r}"
+        )
     if isinstance(models_dir, str) and not models_dir.strip():
         raise ModelFileError(
             "models_dir is empty; give a directory ('.' for this one), or None for the shipped "
@@ -200,7 +206,7 @@ def controller_files(root: Path, variant: str = DEFAULT_VARIANT) -> tuple[str, P
         raise ModelFileError(f"models directory {str(root)!r} {what}")
     for mode, kinds in (("split", SPLIT_KINDS), ("contract", CONTRACT_KINDS)):
         paths = [root / file_name(k, variant) for k in kinds]
-        if all(p.is_file() for p in paths):
+        if all(_present(p) for p in paths):
             return mode, paths[0], paths[1]
     present = sorted(p.name for p in root.glob("*.onnx"))
     wanted = [file_name(k, variant) for k in SPLIT_KINDS + CONTRACT_KINDS]
@@ -209,9 +215,26 @@ def controller_files(root: Path, variant: str = DEFAULT_VARIANT) -> tuple[str, P
     )
 
 
+def _present(path: Path) -> bool:
+    """Whether the model file ``path`` is there (False: absent, so the defaults fall back).
+
+    Raises:
+        ModelFileError: something is there that is not a file (a directory, a dangling link):
+            a broken model, which must not quietly switch the controller to other graphs.
+    """
+    if path.is_file():
+        return True
+    if not path.exists() and not path.is_symlink():
+        return False
+    what = "a link to nothing" if path.is_symlink() and not path.exists() else "not a file"
+    raise ModelFileError(
+        f"model file {str(path)!r} is {what}: put the model there or remove the entry"
+    )
+
+
 def _holds(root: Path, variant: str, *kinds: str) -> bool:
     """Whether ``root`` holds the graph of every one of ``kinds`` for ``variant``."""
-    return all((root / file_name(k, variant)).is_file() for k in kinds)
+    return all(_present(root / file_name(k, variant)) for k in kinds)
 
 
 def default_precision(root: Path, variant: str = DEFAULT_VARIANT) -> str:

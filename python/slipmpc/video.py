@@ -167,7 +167,7 @@ class VideoWriter(_Finishes):
         path: ``.mp4`` or ``.gif`` (checked by :func:`check_video_path`).
         fps: frames per second (for a trial, the control rate: a frame per step).
         size: (width, height) in pixels of every frame; even numbers for MP4.
-        quality: MP4 quality in (0, 10] (ffmpeg's scale through imageio-ffmpeg; 10 is best).
+        quality: MP4 quality in [1, 10] (ffmpeg's scale through imageio-ffmpeg; 10 is best).
 
     Raises:
         VideoError: a bad path, frame rate (a GIF plays at 100/n fps only), size or quality.
@@ -199,8 +199,8 @@ class VideoWriter(_Finishes):
         w, h = size
         if not gif and (w % 2 or h % 2):
             raise VideoError(f"an MP4 needs an even width and height, got {w}×{h}")
-        if not (is_real(quality) and math.isfinite(quality) and 0.0 < quality <= 10.0):
-            raise VideoError(f"quality must be a number in (0, 10], got {quality!r}")
+        if not (is_real(quality) and math.isfinite(quality) and 1.0 <= quality <= 10.0):
+            raise VideoError(f"quality must be a number in [1, 10], got {quality!r}")
         self.fps = float(fps)
         self.size = (int(w), int(h))
         self.frames = 0
@@ -327,27 +327,35 @@ def probe_video(path: str | Path) -> VideoInfo:
     """Decode ``path`` (``.mp4`` through ffmpeg, ``.gif`` through Pillow) and count its frames.
 
     Raises:
-        VideoError: an unknown format; OSError: an unreadable file.
+        VideoError: an unknown format, a missing file or one that does not decode as one.
     """
     p = Path(path)
     ext = p.suffix.lower()
-    if ext == ".gif":
-        from PIL import Image, ImageSequence
-
-        with Image.open(p) as im:
-            n = sum(1 for _ in ImageSequence.Iterator(im))
-            duration = float(im.info.get("duration", 0.0))
-            return VideoInfo(n, im.width, im.height, 1000.0 / duration if duration else 0.0)
-    if ext != ".mp4":
+    if ext not in VIDEO_FORMATS:
         raise VideoError(f"unknown video format {p.suffix!r}; use one of {VIDEO_FORMATS}")
-    ffmpeg_exe()
-    import imageio_ffmpeg
+    if not p.is_file():
+        raise VideoError(f"no video at {str(p)!r}")
+    try:
+        if ext == ".gif":
+            from PIL import Image, ImageSequence
 
-    reader = imageio_ffmpeg.read_frames(str(p))
-    meta: dict[str, Any] = next(reader)
-    n = sum(1 for _ in reader)
-    w, h = meta["size"]
-    return VideoInfo(n, int(w), int(h), float(meta["fps"]))
+            with Image.open(p) as im:
+                n = sum(1 for _ in ImageSequence.Iterator(im))
+                duration = float(im.info.get("duration", 0.0))
+                return VideoInfo(n, im.width, im.height, 1000.0 / duration if duration else 0.0)
+        ffmpeg_exe()
+        import imageio_ffmpeg
+
+        reader = imageio_ffmpeg.read_frames(str(p))
+        meta: dict[str, Any] = next(reader)
+        n = sum(1 for _ in reader)
+        w, h = meta["size"]
+        return VideoInfo(n, int(w), int(h), float(meta["fps"]))
+    except (OSError, RuntimeError, StopIteration, KeyError, ValueError) as exc:
+        if isinstance(exc, VideoError):
+            raise
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise VideoError(f"{str(p)!r} does not decode as a {ext} video: {first}") from None
 
 
 class TrialRecorder(_Finishes):

@@ -38,6 +38,7 @@ is the last resort. :meth:`RobotLoop.run` returns a :class:`LoopResult` in every
 from __future__ import annotations
 
 import math
+import numbers
 import signal
 import threading
 import time
@@ -82,6 +83,23 @@ class StopSignal(KeyboardInterrupt):
     """SIGTERM during a run: raised where the loop is, so that it stops safely as on Ctrl-C."""
 
 
+#: The control periods a :class:`Task` takes, s.
+MIN_TASK_DT, MAX_TASK_DT = 1e-3, 1.0
+
+
+def _is_real(value: object) -> bool:
+    """A real number (numpy's scalars too), not a bool, which Python counts as 0 or 1."""
+    return isinstance(value, numbers.Real) and not isinstance(value, bool | np.bool_)
+
+
+def _is_integer(value: object, low: int) -> bool:
+    return (
+        isinstance(value, numbers.Integral)
+        and not isinstance(value, bool | np.bool_)
+        and int(value) >= low
+    )
+
+
 @dataclass(frozen=True)
 class Task:
     """What the arm is to do: a reference twist trajectory and the grasp it carries.
@@ -108,23 +126,51 @@ class Task:
     safe_force: float = float("inf")
 
     def __post_init__(self) -> None:
-        ref = np.asarray(self.reference, dtype=np.float64)
+        try:
+            raw = np.asarray(self.reference)
+        except (TypeError, ValueError):  # ragged
+            raw = np.asarray(None)
+        if raw.dtype.kind not in "iuf":  # complex, bools, strings: no silent cast
+            raise ValueError(
+                f"a task's reference must be real numbers (twists in m/s, rad/s), got "
+                f"{type(self.reference).__name__} of dtype {raw.dtype}"
+            )
+        ref = raw.astype(np.float64)
         if ref.ndim != 2 or ref.shape[1] != 6 or ref.shape[0] < 1:
             raise ValueError(f"a task's reference must have shape (T >= 1, 6), got {ref.shape}")
         if not np.all(np.isfinite(ref)):
             raise ValueError("a task's reference must be finite")
         object.__setattr__(self, "reference", ref)
-        if not (isinstance(self.dt, int | float) and math.isfinite(self.dt) and self.dt > 0):
-            raise ValueError(f"a task's dt must be a finite number of s > 0, got {self.dt!r}")
+        if not (_is_real(self.dt) and MIN_TASK_DT <= self.dt <= MAX_TASK_DT):
+            raise ValueError(
+                f"a task's dt must be a control period in [{MIN_TASK_DT:g}, {MAX_TASK_DT:g}] s, "
+                f"got {self.dt!r}"
+            )
+        object.__setattr__(self, "dt", float(self.dt))
+        for key in ("object_name", "motion", "profile"):
+            if not isinstance(getattr(self, key), str):
+                raise ValueError(f"a task's {key} must be a str, got {getattr(self, key)!r}")
+        if not _is_integer(self.seed, 0):
+            raise ValueError(f"a task's seed must be an integer >= 0, got {self.seed!r}")
+        if not (_is_real(self.grip_force) and 0.0 <= self.grip_force < math.inf):
+            raise ValueError(
+                f"a task's grip_force must be a finite number of N >= 0, got {self.grip_force!r}"
+            )
+        if not (_is_real(self.safe_force) and self.safe_force > 0.0):  # NaN fails too
+            raise ValueError(
+                f"a task's safe_force must be a number of N > 0 (inf: unknown), got "
+                f"{self.safe_force!r}"
+            )
+        object.__setattr__(self, "seed", int(self.seed))
+        object.__setattr__(self, "grip_force", float(self.grip_force))
+        object.__setattr__(self, "safe_force", float(self.safe_force))
         if self.max_steps is None:
             finish = max(round(FINISH_TIME_MIN / self.dt), motion_steps(ref))
             object.__setattr__(self, "max_steps", len(ref) + finish)
-        elif (
-            isinstance(self.max_steps, bool)
-            or not isinstance(self.max_steps, int)
-            or (self.max_steps < 1)
-        ):
+        elif not _is_integer(self.max_steps, 1):
             raise ValueError(f"max_steps must be a positive integer, got {self.max_steps!r}")
+        else:
+            object.__setattr__(self, "max_steps", int(self.max_steps))
 
     @property
     def steps(self) -> int:
@@ -176,6 +222,8 @@ class StopBounds:
 
     def __post_init__(self) -> None:
         stop_ramp(np.zeros(6), self.lower, self.upper)  # validates
+        if not isinstance(self.source, str):
+            raise ValueError(f"StopBounds.source must be a str, got {self.source!r}")
 
     @classmethod
     def of(cls, controller: Controller) -> StopBounds:
@@ -185,7 +233,10 @@ class StopBounds:
         return cls(lower, upper, source)
 
     def deceleration(self, dt: float) -> tuple[float, float]:
-        """The slowest-component deceleration the bounds allow, (m/s², rad/s²)."""
+        """The slowest-component deceleration the bounds allow, (m/s², rad/s²), over control
+        periods of ``dt`` s (> 0)."""
+        if not (_is_real(dt) and math.isfinite(dt) and dt > 0.0):
+            raise ValueError(f"dt must be a finite number of s > 0, got {dt!r}")
         lin = min(min(-v for v in self.lower[:3]), min(self.upper[:3])) / dt
         ang = min(min(-v for v in self.lower[3:]), min(self.upper[3:])) / dt
         return lin, ang
@@ -292,10 +343,17 @@ class LoopConfig:
 
     def __post_init__(self) -> None:
         t = self.step_timeout
-        if t is not None and not (isinstance(t, int | float) and math.isfinite(t) and t > 0):
+        if t is not None and not (_is_real(t) and math.isfinite(t) and t > 0):
             raise ValueError(f"step_timeout must be a finite number of s > 0 or None, got {t!r}")
-        if not (isinstance(self.spin, int | float) and 0.0 <= self.spin < 1.0):
+        if not (_is_real(self.spin) and 0.0 <= self.spin < 1.0):
             raise ValueError(f"spin must be in [0, 1) s, got {self.spin!r}")
+        if self.stop_bounds is not None and not isinstance(self.stop_bounds, StopBounds):
+            raise ValueError(
+                f"stop_bounds must be a StopBounds or None (the controller's own), got "
+                f"{self.stop_bounds!r}"
+            )
+        if not isinstance(self.handle_signals, bool | np.bool_):
+            raise ValueError(f"handle_signals must be True or False, got {self.handle_signals!r}")
 
 
 @dataclass

@@ -75,6 +75,10 @@ class EnvError(ValueError):
     """Invalid argument to the environment (bad shape, non-finite value, unknown name)."""
 
 
+#: Smallest physics step :class:`EnvConfig` takes, s.
+MIN_TIMESTEP = 1e-4
+
+
 @dataclass(frozen=True)
 class EnvConfig:
     """Rates, sensor effects and grasp geometry.
@@ -112,12 +116,31 @@ class EnvConfig:
                 raise EnvError(f"EnvConfig.{key} must be {rule}, got {v!r}")
             # Plain floats: numpy scalars would not survive the data set's JSON manifest.
             object.__setattr__(self, key, float(v))
+        for key, lo, hi, why in (
+            # Below 0.1 ms a control period is > 500 MuJoCo steps: a reset would take minutes.
+            ("timestep", MIN_TIMESTEP, 0.01, "the contacts need at most 10 ms"),
+            ("control_period", 0.001, 1.0, "a velocity controller's period"),
+        ):
+            v = getattr(self, key)
+            if not lo <= v <= hi:
+                raise EnvError(f"EnvConfig.{key} must be in [{lo:g}, {hi:g}] s ({why}), got {v!r}")
         n = self.control_period / self.timestep
         if abs(n - round(n)) > 1e-6 or round(n) < 1:
             raise EnvError(
                 f"control_period {self.control_period} s must be a whole multiple of timestep "
                 f"{self.timestep} s"
             )
+        for key, kind in (
+            ("tactile", TactileConfig),
+            ("controller", ControllerParams),
+            ("gripper_params", GripperParams),
+        ):
+            v = getattr(self, key)
+            if not isinstance(v, kind):
+                raise EnvError(
+                    f"EnvConfig.{key} must be a {kind.__module__}.{kind.__name__}, "
+                    f"got {type(v).__name__} {v!r}"
+                )
 
     @property
     def substeps(self) -> int:
@@ -203,6 +226,11 @@ def check_clearance(obj: ObjectSpec, start: object, goal: object | None, config:
         EnvError: a position beyond the arm's reach or too low (the message gives the least
             height allowed).
     """
+    if config.grasp_depth >= obj.size[2]:
+        raise EnvError(
+            f"EnvConfig.grasp_depth {config.grasp_depth:g} m must be less than {obj.name}'s "
+            f"height {obj.size[2]:g} m: the pads' centre is that far below its top face"
+        )
     hang = obj.size[2] - config.grasp_depth  # the object below the pads
     for key, pos, least, why in (
         (
@@ -238,6 +266,11 @@ class SlipEnv:
     """
 
     def __init__(self, config: EnvConfig | None = None) -> None:
+        if config is not None and not isinstance(config, EnvConfig):
+            raise EnvError(
+                f"config must be an EnvConfig (or None for the defaults), got "
+                f"{type(config).__name__} {config!r}"
+            )
         self.config = config or EnvConfig()
         self._models: dict[ObjectSpec, mujoco.MjModel] = {}
         self.model: mujoco.MjModel | None = None
@@ -372,7 +405,8 @@ class SlipEnv:
             start: TCP start position (m, [3]); the object is picked from a table below it.
             gripper: ``franka`` (constant force) or ``mhz2`` (force commandable).
             grip_force: initial grip force per finger, N; None: the object's gentle grasp
-                (:attr:`ObjectSpec.gentle_grip_force`).
+                (:attr:`ObjectSpec.gentle_grip_force`), an error with the ``mhz2`` where that
+                is below its least force (:attr:`GripperParams.min_force`).
             seed: seeds the tactile offset and noise (the physics itself is deterministic).
             reference: explicit reference twists [T, 6] instead of motion/profile/goal.
             yaw: initial wrist yaw (rad); default ``config.yaw``.
@@ -403,6 +437,8 @@ class SlipEnv:
             )
         if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
             raise EnvError(f"seed must be a non-negative integer, got {seed!r}")
+        if not isinstance(check_reference, bool | np.bool_):
+            raise EnvError(f"check_reference must be True or False, got {check_reference!r}")
         cfg = self.config
         if reference is None:
             ref = reference_twists(
@@ -436,6 +472,13 @@ class SlipEnv:
         self._reset_failure = None
         try:
             force = obj.gentle_grip_force if grip_force is None else grip_force
+            lim = cfg.gripper_params
+            if grip_force is None and gripper == "mhz2" and force < lim.min_force:
+                raise GripperError(
+                    f"{obj.name}'s gentle grasp, {force:.4g} N (the grip force when none is "
+                    f"given), is outside the allowed range [{lim.min_force:g}, "
+                    f"{lim.max_force:g}] N of the mhz2: pass a grip_force in that range"
+                )
             self.gripper = make_gripper(gripper, force, cfg.timestep, cfg.gripper_params)
             self._peak_force = 0.0
             self._load(obj)
@@ -598,16 +641,24 @@ class SlipEnv:
         """The factor in [0, 1] that brings ``twist`` [6] (m/s, rad/s) within ``margin`` × the
         arm's joint speed limits in its current posture (1.0: it fits;
         :meth:`CartesianVelocityController.joint_speed_scale`). :meth:`step` itself never
-        scales: a twist beyond the joint limits aborts the motion, as on a Franka."""
-        return self._ctrl.joint_speed_scale(twist, margin)
+        scales: a twist beyond the joint limits aborts the motion, as on a Franka.
+
+        Raises:
+            EnvError: the twist is not 6 finite numbers within the Cartesian limits, or
+                ``margin`` is not in (0, 1].
+        """
+        if not (is_real(margin) and 0.0 < margin <= 1.0):
+            raise EnvError(f"margin must be a number in (0, 1], got {margin!r}")
+        return self._ctrl.joint_speed_scale(_check_twist(twist), float(margin))
 
     def slow_to_joint_limits(
         self, twist: NDArray[np.float64], margin: float = 0.95
     ) -> tuple[NDArray[np.float64], bool]:
         """``twist`` [6] slowed along its own direction by :meth:`joint_speed_scale`, and
         whether it was: what the robot side sends where the joints could not follow it."""
-        scale = self.joint_speed_scale(twist, margin)
-        return (twist * scale, True) if scale < 1.0 else (twist, False)
+        a = _check_twist(twist)
+        scale = self.joint_speed_scale(a, margin)
+        return (a * scale, True) if scale < 1.0 else (a, False)
 
     def step(self, twist: object, force: float | None = None) -> Observation:
         """Execute one control period with ``twist`` [6] (m/s, rad/s, base frame).
@@ -670,6 +721,8 @@ class SlipEnv:
         """Which taxels slide on the object now, [2, 16] bool: their contact's tangential force
         has reached ``ratio`` × μ × its normal force (the friction cone's edge). A diagnostic
         of the simulation (a real pad does not report it)."""
+        if not (is_real(ratio) and 0.0 < ratio <= 1.0):
+            raise EnvError(f"ratio must be a number in (0, 1], got {ratio!r}")
         m, d = self.model, self.data
         assert m is not None
         assert d is not None

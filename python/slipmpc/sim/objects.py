@@ -30,7 +30,7 @@ import math
 import os
 import stat
 import tomllib
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -255,8 +255,11 @@ def _finite(name: str, key: str, value: Any) -> float:
 
 
 def _vec3(name: str, key: str, value: Any) -> tuple[float, float, float]:
-    if isinstance(value, str | bytes) or not isinstance(value, Iterable):
-        raise ObjectSpecError(f"{name}: {key} must be a list [x, y, z] of numbers, got {value!r}")
+    # An ordered sequence only: a set's order is its hashes', not the one written.
+    if isinstance(value, str | bytes) or not isinstance(value, Sequence | np.ndarray):
+        raise ObjectSpecError(
+            f"{name}: {key} must be a list [x, y, z] of numbers (in that order), got {value!r}"
+        )
     items = list(value)
     if len(items) != 3:
         raise ObjectSpecError(

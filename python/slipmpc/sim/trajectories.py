@@ -72,6 +72,9 @@ REACH_RADIUS = 0.85
 #: from the base axis at heights 0.1–0.45 m, closer in higher up).
 REACH_HEIGHT = (0.0, 0.9)
 
+#: Longest motion a reference may take (s), its final hold aside: 10 min.
+MAX_MOTION_DURATION = 600.0
+
 #: Shortest path a reference may have (m): below it the start is on the goal, a trial with
 #: nothing to carry (and, for TM-2, a wrist turn with no path to time it by).
 MIN_PATH_LENGTH = 0.001
@@ -89,12 +92,15 @@ class TrapezoidParams:
     accel_time: float = ACCEL_TIME
 
     def __post_init__(self) -> None:
+        # No upper bounds: reference_twists bounds the duration they make (and the arm's
+        # Cartesian limits the speed a controller may command).
         for key in ("v_max", "accel_time"):
             v = getattr(self, key)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0.0):
+            if not (is_real(v) and math.isfinite(v) and v > 0.0):
                 raise TrajectoryError(
                     f"TrapezoidParams.{key} must be a finite number > 0, got {v!r}"
                 )
+            object.__setattr__(self, key, float(v))
 
 
 def _check_name(kind: str, value: str, allowed: tuple[str, ...]) -> str:
@@ -248,8 +254,10 @@ def reference_twists(
         if not (is_real(val) and math.isfinite(val) and lo <= val <= hi):
             within = f">= {lo}" if hi == math.inf else f"in [{lo}, {hi}]"
             raise TrajectoryError(f"{key} must be a finite number {within}, got {val!r}")
-    if not (is_real(yaw) and math.isfinite(yaw)):
-        raise TrajectoryError(f"yaw must be a finite angle in rad, got {yaw!r}")
+    if not (is_real(yaw) and math.isfinite(yaw) and abs(yaw) <= 2.0 * math.pi):
+        raise TrajectoryError(f"yaw must be a finite angle in [-2π, 2π] rad, got {yaw!r}")
+    if params is not None and not isinstance(params, TrapezoidParams):
+        raise TrajectoryError(f"params must be a TrapezoidParams or None, got {params!r}")
     yaw, lift = float(yaw), float(lift)
     base = params or TrapezoidParams()
     k = float(time_stretch)
@@ -270,11 +278,27 @@ def reference_twists(
         )
     floor = 4 * dt
     natural = [trapezoid_duration(float(np.linalg.norm(s.dpos)), prm) for s in segs]
+    if sum(natural) > MAX_MOTION_DURATION:  # before any of it is allocated
+        raise TrajectoryError(
+            f"the reference would take {sum(natural):.4g} s; at most {MAX_MOTION_DURATION:g} s "
+            f"(its pace is set by params' v_max {prm.v_max:.4g} m/s and accel_time "
+            f"{prm.accel_time:.4g} s, after time_stretch)"
+        )
     segs = [
         _Segment(s.dpos, s.dyaw, max(d, floor), floored=d < floor)
         for s, d in zip(segs, natural, strict=True)
     ]
     return _segments_twists(segs, profile, prm, dt, hold)
+
+
+def _check_random_motion_args(rng: object, start: object, dt: float) -> NDArray[np.float64]:
+    if not isinstance(rng, np.random.Generator):
+        raise TrajectoryError(
+            f"rng must be a numpy.random.Generator (numpy.random.default_rng(seed)), got {rng!r}"
+        )
+    if not (is_real(dt) and 1e-4 <= dt <= 1.0):
+        raise TrajectoryError(f"dt must be a finite number in [0.0001, 1] s, got {dt!r}")
+    return check_position("start", start)
 
 
 def random_trapezoid_motion(
@@ -289,6 +313,7 @@ def random_trapezoid_motion(
     Returns:
         twists [T, 6] and a dict describing the draw (for HDF5 attributes).
     """
+    start = _check_random_motion_args(rng, start, dt)
     motion = str(rng.choice(MOTIONS))
     goal = _random_point(rng, start, min_dist=0.2)
     v_max = float(rng.uniform(0.2, 0.7))
@@ -328,9 +353,10 @@ def random_smooth_motion(
     Returns:
         twists [T, 6] and a dict describing the draw.
     """
+    start = _check_random_motion_args(rng, start, dt)
     n_seg = int(rng.integers(2, 5))
     segs = []
-    p = np.asarray(start, dtype=np.float64)
+    p = start
     for _ in range(n_seg):
         q = _random_point(rng, p, min_dist=0.08)
         dist = float(np.linalg.norm(q - p))
