@@ -321,7 +321,7 @@ def test_delegated_commands_report_bad_input_without_a_traceback(
     err = capsys.readouterr().err
     assert err.startswith("slipmpc quantize: error:")
     assert "actp.onnx' does not exist" in err
-    assert main(["export", "--run", str(tmp_path / "nope")]) == 2
+    assert main(["export", "--run", str(tmp_path / "nope"), "--out", str(tmp_path / "o")]) == 2
     assert "slipmpc export: error:" in capsys.readouterr().err
 
 

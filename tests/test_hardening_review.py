@@ -525,3 +525,155 @@ def test_gym_refuses_options_and_lists_of_the_wrong_type() -> None:
         CarryEnv(objects=5)  # type: ignore[arg-type]
     with pytest.raises(TypeError, match="render_config must be a RenderConfig"):
         CarryEnv(render_config="x")  # type: ignore[arg-type]
+
+
+# --------------------------------------------------------------- a review of the command line
+def status(argv: list[str]) -> int | str | None:
+    """``slipmpc argv``'s exit status, whether main returns it or argparse exits with it."""
+    try:
+        return main(argv)
+    except SystemExit as exc:
+        return exc.code
+
+
+@pytest.mark.parametrize(
+    ("option", "value"),
+    [
+        ("--lr", "inf"),
+        ("--lr", "0"),
+        ("--pos-weight", "nan"),
+        ("--classifier-epochs", "-1"),
+        ("--time-budget", "-1"),
+        ("--classifier-hidden", "0"),
+        ("--threads", "100000"),
+        ("--hidden", "100000000"),
+        ("--seed", "99999999999999999999999"),
+        ("--limit-trials", "0"),
+    ],
+)
+def test_train_refuses_nonsense_settings_before_reading_data(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], option: str, value: str
+) -> None:
+    pytest.importorskip("torch")
+    argv = ["train", "--data", str(tmp_path / "none.h5"), "--out", str(tmp_path / "run")]
+    assert status([*argv, option, value]) == 2
+    assert f"argument {option}" in capsys.readouterr().err
+
+
+def test_training_configs_check_their_ranges() -> None:
+    pytest.importorskip("torch")
+    from slipmpc.models.ensemble import EnsembleTrainConfig
+    from slipmpc.models.train import TrainConfig
+
+    with pytest.raises(slipmpc.InputError, match=r"TrainConfig.classifier_hidden must be"):
+        TrainConfig(classifier_hidden=0)
+    with pytest.raises(slipmpc.InputError, match=r"TrainConfig.pos_weight must be a finite"):
+        TrainConfig(pos_weight=float("nan"))
+    with pytest.raises(slipmpc.InputError, match="kappa must be a finite number >= 0"):
+        EnsembleTrainConfig(kappa=float("nan"))
+    with pytest.raises(slipmpc.InputError, match=r"dropout must be in \[0, 1\)"):
+        EnsembleTrainConfig(dropout=1.5)
+
+
+def test_train_never_writes_over_a_finished_run_and_checks_export_first(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    pytest.importorskip("torch")
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "metrics.json").write_text("{}")
+    argv = ["train", "--data", str(tmp_path / "none.h5"), "--out", str(run)]
+    assert main(argv) == 2
+    assert "already holds a training run (metrics.json); --resume it" in one_line_error(
+        capsys.readouterr().err, "train"
+    )
+    (run / "metrics.json").unlink()
+    assert main([*argv, "--export", "/proc/e"]) == 2  # before the (missing) data are read
+    assert "--export" in one_line_error(capsys.readouterr().err, "train")
+
+
+def test_random_weights_are_never_exported_over_trained_models(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    pytest.importorskip("torch")
+    from slipmpc.model_files import default_models_dir
+
+    shipped = default_models_dir() / "actp.onnx"
+    (tmp_path / "actp.onnx").symlink_to(shipped)
+    assert main(["export", "--random", "--out", str(tmp_path)]) == 2
+    assert "holds trained models (actp.onnx)" in one_line_error(capsys.readouterr().err, "export")
+    assert (tmp_path / "actp.onnx").resolve() == shipped.resolve()
+    assert status(["export", "--random", "--run", str(tmp_path), "--out", str(tmp_path)]) == 2
+    assert "takes no --run" in capsys.readouterr().err
+    assert status(["export", "--random"]) == 2  # no default --out (it was the shipped models')
+    assert "--out" in capsys.readouterr().err
+
+
+def test_the_same_data_set_twice_is_refused(tmp_path: Path) -> None:
+    from slipmpc.model_files import ModelFileError
+    from slipmpc.models.data import load_trials
+
+    a, b = tmp_path / "a.h5", tmp_path / "b.h5"
+    data_file(a)
+    data_file(b)
+    with pytest.raises(ModelFileError, match="hold the same bytes"):
+        load_trials([a, b])
+    with pytest.raises(ModelFileError, match="hold the same bytes"):
+        load_trials([a, a])
+
+
+def test_a_user_object_may_not_take_a_catalogue_name(tmp_path: Path) -> None:
+    from slipmpc.sim.objects import (
+        ObjectSpecError,
+        get_object,
+        load_objects_toml,
+        resolve_objects,
+    )
+
+    mine = tmp_path / "mine.toml"
+    mine.write_text('name = "domino"\nsize = [0.08, 0.05, 0.15]\nmass = 0.25\n')
+    with pytest.raises(ObjectSpecError, match="has the name of the catalogue's 'Domino'"):
+        load_objects_toml(mine)
+    d = get_object("Domino")
+    same = tmp_path / "same.toml"  # the catalogue's own parameters: the same object
+    same.write_text(
+        f'name = "Domino"\nsize = {list(d.size)}\nmass = {d.mass}\n'
+        f"com_offset = {list(d.com_offset)}\nfriction = {d.friction}\n"
+        f"safe_force = {d.safe_force}\n"
+    )
+    assert load_objects_toml(same) == [d]
+    tea = tmp_path / "tea.toml"
+    tea.write_text('name = "Tea"\nsize = [0.08, 0.05, 0.15]\nmass = 0.25\n')
+    other = tmp_path / "other_tea.toml"
+    other.write_text('name = "tea"\nsize = [0.08, 0.05, 0.15]\nmass = 0.3\n')
+    with pytest.raises(ObjectSpecError, match="two different objects share the name 'tea'"):
+        resolve_objects(f"{tea},{other}")
+
+
+def test_options_a_run_was_given_are_used_or_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from slipmpc.arguments import join_negative_positions
+
+    assert join_negative_positions(["--goal", "-inf,0,0"]) == ["--goal=-inf,0,0"]
+    argv = ["run", "--controller", "open-loop", "--object", "Domino"]
+    assert main([*argv, "--models-dir", str(tmp_path / "nope")]) == 2  # was ignored
+    assert "nope" in one_line_error(capsys.readouterr().err, "run")
+    paper_actp = str(slipmpc.model_files.default_models_dir() / "actp.onnx")
+    data = tmp_path / "d.h5"
+    data_file(data)
+    ev = ["evaluate-models", "--data", str(data), "--variant", "small", "--actp", paper_actp]
+    assert main(ev) == 2
+    assert "come from different exports" in one_line_error(
+        capsys.readouterr().err, "evaluate-models"
+    )
+
+
+def test_an_experiment_with_a_bad_models_dir_is_one_line(
+    tmp_path: Path, capfd: pytest.CaptureFixture[str]
+) -> None:
+    argv = ["experiment", "--quiet", "table2", "--out", str(tmp_path / "e")]
+    assert main([*argv, "--workers", "2", "--models-dir", str(tmp_path / "nope")]) == 2
+    err = capfd.readouterr().err  # the workers' stderr too
+    assert "Traceback" not in err
+    assert "slip_classifier.onnx: does not exist" in one_line_error(err, "experiment")

@@ -190,7 +190,7 @@ def test_missing_and_malformed_model_files(tmp_path: Path, random_dir: tuple[Pat
         load_model(tmp_path / "missing.pt")
     junk = tmp_path / "junk.pt"
     junk.write_text("garbage")
-    with pytest.raises(ModelFileError, match="not a readable torch checkpoint"):
+    with pytest.raises(ModelFileError, match="not a checkpoint written by `slipmpc train`"):
         load_model(junk)
     torch.save({"weights": 1}, tmp_path / "foreign.pt")
     with pytest.raises(ModelFileError, match="is not a slipmpc model"):

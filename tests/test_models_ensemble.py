@@ -219,7 +219,7 @@ def test_members_differ_and_training_writes_a_run(tmp_path: Path) -> None:
 def test_config_and_checkpoint_errors(tmp_path: Path) -> None:
     with pytest.raises(InputError, match="members must be >= 1"):
         EnsembleConfig(members=0)
-    with pytest.raises(InputError, match="kappa must be >= 0"):
+    with pytest.raises(InputError, match="kappa must be a finite number >= 0"):
         EnsembleTrainConfig(kappa=-1)
     with pytest.raises(ModelFileError, match="slipmpc train-ensemble"):
         load_ensemble(tmp_path / "missing.pt")

@@ -169,7 +169,7 @@ def test_names_that_differ_only_in_case_or_punctuation_are_one_object(tmp_path: 
     # the train/test split and get_object would then have confused with the first.
     mine = tmp_path / "dom.toml"
     mine.write_text('name = "domino"\nsize = [0.08, 0.05, 0.15]\nmass = 1.5\nfriction = 0.1\n')
-    with pytest.raises(ObjectSpecError, match="two different objects share the name 'domino'"):
+    with pytest.raises(ObjectSpecError, match="has the name of the catalogue's 'Domino'"):
         resolve_objects(f"test,{mine}")
     assert [o.name for o in resolve_objects("Domino,domino,DOMINO")] == ["Domino"]
 

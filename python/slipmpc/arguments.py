@@ -6,12 +6,12 @@ from __future__ import annotations
 import argparse
 import math
 import re
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 #: Options whose value is a position (``x,y,z``), which may start with a minus sign.
 POSITION_OPTIONS = frozenset({"--start", "--goal"})
-_NEGATIVE_VALUE = re.compile(r"-\.?\d")
+_NEGATIVE_VALUE = re.compile(r"-(\.?\d|inf|nan)", re.IGNORECASE)
 
 
 def position(text: str) -> tuple[float, float, float]:
@@ -74,15 +74,37 @@ def nonneg_int(text: str) -> int:
     return _integer(text, 0, "an integer >= 0")
 
 
-def unit_interval(text: str) -> float:
-    """A number in (0, 1]: a probability threshold, a dynamics factor (argparse type)."""
+def bounded_int(low: int, high: int) -> Callable[[str], int]:
+    """An argparse type: an integer in [low, high]."""
+
+    def parse(text: str) -> int:
+        v = _integer(text, low, f"an integer in [{low}, {high}]")
+        if v > high:
+            raise argparse.ArgumentTypeError(f"expected an integer in [{low}, {high}], got {v}")
+        return v
+
+    parse.__name__ = f"integer in [{low}, {high}]"  # argparse names the type in errors
+    return parse
+
+
+def _number(text: str, ok: Callable[[float], bool], expected: str) -> float:
     try:
         v = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number in (0, 1], got {text!r}") from None
-    if not 0.0 < v <= 1.0:  # NaN fails this too
-        raise argparse.ArgumentTypeError(f"expected a number in (0, 1], got {v}")
+        raise argparse.ArgumentTypeError(f"expected {expected}, got {text!r}") from None
+    if not ok(v):  # NaN fails every range
+        raise argparse.ArgumentTypeError(f"expected {expected}, got {v}")
     return v
+
+
+def positive_float(text: str) -> float:
+    """A finite number > 0 (argparse type)."""
+    return _number(text, lambda v: 0.0 < v < math.inf, "a finite number > 0")
+
+
+def unit_interval(text: str) -> float:
+    """A number in (0, 1]: a probability threshold, a dynamics factor (argparse type)."""
+    return _number(text, lambda v: 0.0 < v <= 1.0, "a number in (0, 1]")
 
 
 def path(text: str) -> Path:

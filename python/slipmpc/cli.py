@@ -243,7 +243,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             settings.models_dir, settings.threads, settings.variant
         )
     except (ValueError, FileNotFoundError):
-        if name != "open-loop":
+        if name != "open-loop" or args.models_dir is not None:  # a directory asked for is used
             raise
         monitor = None
     if args.video is None:
@@ -374,8 +374,7 @@ def _cmd_sim_check(args: argparse.Namespace) -> int:
     from slipmpc.sim.objects import resolve_objects
 
     check_output_dir(args.out, "--out")
-    names = tuple(o.name for o in resolve_objects(args.objects))
-    res = run(args.out, names, progress=not args.quiet)
+    res = run(args.out, resolve_objects(args.objects), progress=not args.quiet)
     print(json.dumps(res["summary"], indent=1))
     print(f"results in {args.out}", file=sys.stderr)
     return 0

@@ -184,6 +184,9 @@ def run_jobs(
                 out[i] = _run((i, job))[1]
                 bar.update()
         else:
+            # The workers' monitor, loaded here first: a bad models directory is then one
+            # error here, not a traceback from every worker's initializer before it.
+            SlipDetector(base.models_dir, base.threads, base.variant)
 
             def done(item: tuple[int, TrialResult]) -> None:
                 out[item[0]] = item[1]

@@ -53,10 +53,13 @@ def read_payload(path: str | Path) -> dict[str, Any]:
     try:
         payload = torch.load(p, map_location="cpu", weights_only=True)
     except Exception as e:
+        # torch's own message is long and, for a file not written by `slipmpc train`, advises
+        # weights_only=False: unsafe for a file nobody vouches for. Its first sentence only.
+        first = str(e).strip().split("\n")[0].split(". ")[0][:200]
         raise ModelFileError(
-            f"model checkpoint {str(p)!r} is not a readable torch checkpoint "
-            f"({type(e).__name__}: {e})"
-        ) from e
+            f"model checkpoint {str(p)!r} is not a checkpoint written by `slipmpc train` "
+            f"({type(e).__name__}: {first})"
+        ) from None
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise ModelFileError(
             f"model checkpoint {str(p)!r} is not a slipmpc model (expected a dict with "

@@ -35,6 +35,7 @@ def load_trials(
 
     if isinstance(paths, str | Path):
         paths = [paths]
+    _refuse_repeated([Path(p) for p in paths])
     trials: list[Trial] = []
     for path in paths:
         p = Path(path)
@@ -57,6 +58,27 @@ def load_trials(
         except DatasetError as e:
             raise ModelFileError(str(e)) from e
     return trials
+
+
+def _refuse_repeated(paths: Sequence[Path]) -> None:
+    """ModelFileError if two of ``paths`` hold the same bytes (the same file twice, or a
+    copy): its trials would count twice, or land in training and validation both."""
+    by_size: dict[int, list[Path]] = {}
+    for p in paths:
+        try:
+            by_size.setdefault(p.stat().st_size, []).append(p)
+        except OSError:
+            continue  # missing: iter_trials says so
+    for same_size in by_size.values():
+        seen: dict[str, Path] = {}
+        for p in same_size if len(same_size) > 1 else ():
+            digest = file_sha256(p)
+            if digest in seen:
+                raise ModelFileError(
+                    f"data sets {str(seen[digest])!r} and {str(p)!r} hold the same bytes: give "
+                    f"each data set once"
+                )
+            seen[digest] = p
 
 
 def file_sha256(path: str | Path) -> str:

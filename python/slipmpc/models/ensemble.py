@@ -35,6 +35,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
@@ -64,6 +65,14 @@ from .actp import ACTP, ACTPRollout
 from .classifier import SLIP_POS_WEIGHT, slip_loss
 from .metrics import prf
 from .normalisation import MIN_FEATURE_STD, MIN_TWIST_STD, as_f32, default_shear_indices
+from .train import (
+    MAX_BATCH,
+    MAX_EPOCHS,
+    MAX_HIDDEN,
+    MAX_SEED,
+    MAX_THREADS,
+    check_settings,
+)
 from .windows import Trial, make_windows
 
 ENSEMBLE_FILE = "ensemble.pt"
@@ -460,6 +469,10 @@ def graph_metadata(ensemble: SlipEnsemble, meta: dict[str, Any]) -> dict[str, st
 # -- training ------------------------------------------------------------------------------
 
 
+#: Most ensemble members training takes (the shipped ensemble has five).
+MAX_MEMBERS = 64
+
+
 @dataclass
 class EnsembleTrainConfig:
     """Hyper-parameters of :func:`train_ensemble`."""
@@ -481,11 +494,25 @@ class EnsembleTrainConfig:
     kappa: float = DEFAULT_KAPPA
 
     def __post_init__(self) -> None:
-        for k in ("members", "hidden", "epochs", "patience", "batch_size", "threads", "stride"):
-            if int(getattr(self, k)) < 1:
-                raise InputError(f"{k} must be >= 1, got {getattr(self, k)}")
-        if self.kappa < 0:
-            raise InputError(f"kappa must be >= 0, got {self.kappa}")
+        check_settings(
+            self,
+            integers=(
+                ("members", 1, MAX_MEMBERS),
+                ("hidden", 1, MAX_HIDDEN),
+                ("fc_hidden", 1, MAX_HIDDEN),
+                ("epochs", 1, MAX_EPOCHS),
+                ("patience", 1, MAX_EPOCHS),
+                ("batch_size", 1, MAX_BATCH),
+                ("threads", 1, MAX_THREADS),
+                ("stride", 1, MAX_EPOCHS),
+                ("seed", 0, MAX_SEED // 1000),  # member k trains with seed * 1000 + k
+            ),
+            positive=("lr", "pos_weight"),
+        )
+        if not (isinstance(self.dropout, int | float) and 0.0 <= self.dropout < 1.0):
+            raise InputError(f"dropout must be in [0, 1), got {self.dropout!r}")
+        if not (isinstance(self.kappa, int | float) and 0.0 <= self.kappa < math.inf):
+            raise InputError(f"kappa must be a finite number >= 0, got {self.kappa!r}")
 
     def member_seed(self, k: int) -> int:
         """Seed of member ``k`` (its bootstrap, initialisation and batch order)."""

@@ -391,6 +391,8 @@ def evaluate_main(argv: Sequence[str] | None = None) -> int:
     check_distinct(outputs, inputs + ([("--split", a.split)] if a.split else []))
     for flag, path in outputs:
         check_output(path, flag)
+    # The classifier learnt on this ACTP's predictions: a pair of two exports means nothing.
+    mf.ensure_one_export({Path(actp): "actp", Path(clf): "slip_classifier"})
     split = read_split(a.split) if a.split else None
     thresholds = a.threshold
     if thresholds is None:

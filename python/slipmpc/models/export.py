@@ -37,6 +37,7 @@ from torch import Tensor, nn
 
 from slipmpc import InputError, ModelFileError
 from slipmpc import model_files as mf
+from slipmpc.arguments import bounded_int, nonneg_int
 from slipmpc.arguments import path as arg_path
 from slipmpc.model_files import (
     GRAPH_IO,
@@ -51,6 +52,7 @@ from slipmpc.model_files import (
 from .actp import ACTP, ACTPConfig, ACTPEncode, ACTPRollout
 from .checkpoint import load_model
 from .classifier import ClassifierConfig, FusedACTPClassifier, SlipClassifier
+from .train import MAX_HIDDEN
 from .windows import Windows
 
 if TYPE_CHECKING:
@@ -526,6 +528,32 @@ def random_models(
     return actp.eval(), clf.eval()
 
 
+def refuse_random_over_trained(out_dir: str | Path, variant: str = mf.DEFAULT_VARIANT) -> None:
+    """Refuse to export random weights into ``out_dir`` when it holds trained graphs of
+    ``variant`` (an export replaces the directory's graphs of other weights: random ones
+    over the shipped models would leave nothing of them).
+
+    Raises:
+        InputError: which trained files are there.
+    """
+    out = Path(out_dir)
+    trained = []
+    for kind in (*mf.CONTRACT_KINDS, *mf.SPLIT_KINDS):
+        path = out / mf.file_name(kind, variant)
+        if path.is_file():
+            try:
+                meta = mf.read_metadata(path, kind)
+            except (ModelFileError, InputError, ValueError):
+                meta = {}  # not a readable model: replaced like any stale file
+            if meta and meta.get("trained") != "false":
+                trained.append(path.name)
+    if trained:
+        raise InputError(
+            f"{str(out)!r} holds trained models ({', '.join(trained)}); random weights would "
+            f"replace them: give --random another --out"
+        )
+
+
 def export_random(
     out_dir: str | Path, hidden: int = 200, seed: int = 0, variant: str = mf.DEFAULT_VARIANT
 ) -> dict[str, Any]:
@@ -596,7 +624,12 @@ def export_main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--run", type=arg_path, help="training run directory (actp.pt, classifier.pt)")
     p.add_argument("--actp", type=arg_path, help="ACTP checkpoint (default RUN/actp.pt)")
     p.add_argument("--classifier", type=arg_path, help="classifier checkpoint (RUN/classifier.pt)")
-    p.add_argument("--out", type=arg_path, default=Path("onnx"), help="output directory [onnx]")
+    p.add_argument(
+        "--out",
+        type=arg_path,
+        required=True,
+        help="output directory (graphs of other weights in it are replaced or removed)",
+    )
     p.add_argument(
         "--variant",
         choices=mf.VARIANTS,
@@ -615,10 +648,19 @@ def export_main(argv: Sequence[str] | None = None) -> int:
     p.add_argument(
         "--random", action="store_true", help="export randomly initialised models instead"
     )
-    p.add_argument("--hidden", type=int, default=200, help="hidden size for --random [200]")
-    p.add_argument("--seed", type=int, default=0, help="seed for --random [0]")
+    p.add_argument(
+        "--hidden",
+        type=bounded_int(1, MAX_HIDDEN),
+        default=200,
+        help="hidden size for --random [200]",
+    )
+    p.add_argument("--seed", type=nonneg_int, default=0, help="seed for --random [0]")
     a = p.parse_args(argv)
     if a.random:
+        given = [f"--{k}" for k in ("run", "actp", "classifier", "data") if getattr(a, k)]
+        if given:
+            p.error(f"--random exports untrained models and takes no {', '.join(given)}")
+        refuse_random_over_trained(a.out, a.variant)
         report = export_random(a.out, hidden=a.hidden, seed=a.seed, variant=a.variant)
     else:
         if a.run is None and (a.actp is None or a.classifier is None):

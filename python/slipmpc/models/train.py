@@ -36,9 +36,10 @@ from tqdm.auto import tqdm
 
 from slipmpc import InputError
 from slipmpc import model_files as mf
+from slipmpc.arguments import bounded_int, positive_float, positive_int
 from slipmpc.arguments import path as arg_path
 from slipmpc.model_files import THRESHOLD_KEY
-from slipmpc.result_files import write_json
+from slipmpc.result_files import check_output_dir, write_json
 
 from .actp import ACTP, ACTPConfig
 from .checkpoint import save_model
@@ -46,6 +47,46 @@ from .classifier import ClassifierConfig, SlipClassifier, slip_loss
 from .metrics import horizon_metrics, prf
 from .normalisation import fit_normalisation
 from .windows import Split, Trial, Windows, make_windows, split_trials
+
+#: What a run directory holds (see the module's docstring).
+RUN_FILES = (
+    "actp.pt",
+    "classifier.pt",
+    "actp_state.pt",
+    "classifier_state.pt",
+    "split.json",
+    "metrics.json",
+)
+
+#: Largest LSTM size, torch thread count, epoch count, batch and seed training takes.
+MAX_HIDDEN, MAX_THREADS, MAX_EPOCHS, MAX_BATCH, MAX_SEED = 4096, 256, 100_000, 1 << 20, 2**53
+
+
+def check_settings(
+    config: object,
+    integers: Sequence[tuple[str, int, int]],
+    positive: Sequence[str] = (),
+    optional: Sequence[str] = (),
+) -> None:
+    """Check a training configuration's fields: ``integers`` (name, low, high) are ints in
+    that range, ``positive`` finite numbers > 0; ``optional`` ones may also be None.
+
+    Raises:
+        InputError: the first field that is not, with its range.
+    """
+    name = type(config).__name__
+    for key, low, high in integers:
+        v = getattr(config, key)
+        if v is None and key in optional:
+            continue
+        if isinstance(v, bool) or not isinstance(v, int) or not low <= v <= high:
+            raise InputError(f"{name}.{key} must be an integer in [{low}, {high}], got {v!r}")
+    for key in positive:
+        v = getattr(config, key)
+        if v is None and key in optional:
+            continue
+        if isinstance(v, bool) or not isinstance(v, int | float) or not 0.0 < v < math.inf:
+            raise InputError(f"{name}.{key} must be a finite number > 0, got {v!r}")
 
 
 @dataclass
@@ -80,9 +121,26 @@ class TrainConfig:
             raise InputError(
                 f"classifier_input must be 'pred', 'gt' or 'both', got {self.classifier_input!r}"
             )
-        for k in ("hidden", "epochs", "batch_size", "patience", "stride", "threads"):
-            if int(getattr(self, k)) < 1:
-                raise InputError(f"{k} must be >= 1, got {getattr(self, k)}")
+        # Upper bounds where a larger value only ends in an allocation failure or a wait of
+        # days: a 1e8-unit LSTM asks for 77 GB, 1e5 threads exhaust the address space.
+        check_settings(
+            self,
+            integers=(
+                ("hidden", 1, MAX_HIDDEN),
+                ("classifier_hidden", 1, MAX_HIDDEN),
+                ("epochs", 1, MAX_EPOCHS),
+                ("classifier_epochs", 1, MAX_EPOCHS),
+                ("batch_size", 1, MAX_BATCH),
+                ("patience", 1, MAX_EPOCHS),
+                ("stride", 1, MAX_EPOCHS),
+                ("threads", 1, MAX_THREADS),
+                ("seed", 0, MAX_SEED),
+            ),
+            positive=("lr", "classifier_lr", "pos_weight", "time_budget_s"),
+            optional=("classifier_hidden", "time_budget_s"),
+        )
+        if not (isinstance(self.val_fraction, int | float) and 0.0 < self.val_fraction < 1.0):
+            raise InputError(f"val_fraction must be in (0, 1), got {self.val_fraction!r}")
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -488,27 +546,37 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--data", type=arg_path, nargs="+", required=True, help="HDF5 file(s)")
     p.add_argument("--out", type=arg_path, required=True, help="run directory for checkpoints")
     d = TrainConfig()
-    p.add_argument("--hidden", type=int, default=d.hidden, help=f"LSTM size [{d.hidden}]")
-    p.add_argument("--classifier-hidden", type=int, default=None, help="[= --hidden]")
-    p.add_argument("--epochs", type=int, default=d.epochs, help=f"ACTP max epochs [{d.epochs}]")
+    size = bounded_int(1, MAX_HIDDEN)
+    count = bounded_int(1, MAX_EPOCHS)
+    p.add_argument("--hidden", type=size, default=d.hidden, help=f"LSTM size [{d.hidden}]")
+    p.add_argument("--classifier-hidden", type=size, default=None, help="[= --hidden]")
+    p.add_argument("--epochs", type=count, default=d.epochs, help=f"ACTP max epochs [{d.epochs}]")
     p.add_argument(
-        "--classifier-epochs", type=int, default=d.classifier_epochs, help="classifier max epochs"
+        "--classifier-epochs", type=count, default=d.classifier_epochs, help="classifier max epochs"
     )
-    p.add_argument("--patience", type=int, default=d.patience, help="early stopping patience")
-    p.add_argument("--batch-size", type=int, default=d.batch_size)
-    p.add_argument("--lr", type=float, default=d.lr)
-    p.add_argument("--classifier-lr", type=float, default=d.classifier_lr)
-    p.add_argument("--pos-weight", type=float, default=d.pos_weight, help="BCE slip weight [3]")
-    p.add_argument("--seed", type=int, default=d.seed)
+    p.add_argument("--patience", type=count, default=d.patience, help="early stopping patience")
+    p.add_argument("--batch-size", type=bounded_int(1, MAX_BATCH), default=d.batch_size)
+    p.add_argument("--lr", type=positive_float, default=d.lr)
+    p.add_argument("--classifier-lr", type=positive_float, default=d.classifier_lr)
+    p.add_argument(
+        "--pos-weight", type=positive_float, default=d.pos_weight, help="BCE slip weight [3]"
+    )
+    p.add_argument("--seed", type=bounded_int(0, MAX_SEED), default=d.seed)
     p.add_argument("--val-fraction", type=float, default=d.val_fraction)
-    p.add_argument("--stride", type=int, default=d.stride, help="training window stride [1]")
-    p.add_argument("--threads", type=int, default=d.threads, help="torch threads [1]")
+    p.add_argument("--stride", type=count, default=d.stride, help="training window stride [1]")
+    p.add_argument(
+        "--threads", type=bounded_int(1, MAX_THREADS), default=d.threads, help="torch threads [1]"
+    )
     p.add_argument("--classifier-input", choices=["pred", "gt", "both"], default=d.classifier_input)
     p.add_argument(
         "--residual", action="store_true", help="ACTP predicts frame changes (not the paper's)"
     )
-    p.add_argument("--time-budget", type=float, default=None, help="ACTP wall-time budget, s")
-    p.add_argument("--limit-trials", type=int, default=None, help="read only the first N trials")
+    p.add_argument(
+        "--time-budget", type=positive_float, default=None, help="ACTP wall-time budget, s"
+    )
+    p.add_argument(
+        "--limit-trials", type=positive_int, default=None, help="read only the first N trials"
+    )
     p.add_argument("--resume", action="store_true", help="continue an interrupted run")
     p.add_argument(
         "--export", type=arg_path, default=None, help="also export ONNX graphs into this directory"
@@ -545,6 +613,16 @@ def train_main(argv: Sequence[str] | None = None) -> int:
         residual=a.residual,
         time_budget_s=a.time_budget,
     )
+    # Checked before the data are read: a finished run is not written over, and an export
+    # place that cannot be written fails now, not after hours of training.
+    held = [n for n in RUN_FILES if (Path(a.out) / n).exists()]
+    if held and not a.resume:
+        raise InputError(
+            f"{str(a.out)!r} already holds a training run ({', '.join(held)}); --resume it or "
+            f"give another --out"
+        )
+    if a.export is not None:
+        check_output_dir(a.export, "--export")
     trials = load_trials(a.data, limit=a.limit_trials)
     info = {
         "files": json.dumps([str(p) for p in a.data]),

@@ -34,7 +34,7 @@ from slipmpc.contract import MAX_JOINT_SPEED, SLIP_THRESHOLD_DEG
 from slipmpc.result_files import save_figure, write_json
 from slipmpc.sim.env import EnvConfig, SlipEnv
 from slipmpc.sim.gripper import GripperParams, LaggedForceGripper
-from slipmpc.sim.objects import ALL_OBJECTS, get_object
+from slipmpc.sim.objects import ALL_OBJECTS, ObjectSpec, get_object
 from slipmpc.sim.tactile import split_frame
 from slipmpc.sim.trajectories import MOTIONS, POSE_SETS, PROFILES
 
@@ -109,7 +109,7 @@ def incipient_slip(rate: float, obj: str = HELD_OBJECT, seconds: float = 3.0) ->
     }
 
 
-def motion_lead_times(objects: Sequence[str], progress: bool = True) -> dict[str, Any]:
+def motion_lead_times(objects: Sequence[ObjectSpec], progress: bool = True) -> dict[str, Any]:
     """Lead time from the first sliding taxels to 6° in every built-in trial that turns past 6°
     (10 ms observations), and the share of trials that do."""
     env = SlipEnv(EnvConfig(control_period=FINE_PERIOD))
@@ -133,7 +133,7 @@ def motion_lead_times(objects: Sequence[str], progress: bool = True) -> dict[str
         lead = None if t6 is None or first is None else t6 - first
         rows.append(
             {
-                "object": o,
+                "object": o.name,
                 "motion": mo,
                 "profile": p,
                 "poses": pose,
@@ -351,12 +351,14 @@ def _figures(out: Path, result: dict[str, Any]) -> list[Path]:
 
 
 def run(
-    out: Path, objects: Sequence[str] = tuple(ALL_OBJECTS), progress: bool = True
+    out: Path,
+    objects: Sequence[str | ObjectSpec] = tuple(ALL_OBJECTS),
+    progress: bool = True,
 ) -> dict[str, Any]:
-    """Every check; writes ``sim_check.json`` and the figures into ``out``."""
+    """Every check; writes ``sim_check.json`` and the figures into ``out``. ``objects``:
+    catalogue names or specs (user objects) of the lead-time runs."""
+    specs = [o if isinstance(o, ObjectSpec) else get_object(o) for o in objects]  # fail now
     out.mkdir(parents=True, exist_ok=True)
-    for o in objects:
-        get_object(o)  # unknown names fail before the long runs
     result: dict[str, Any] = {
         "mujoco_version": mujoco.__version__,
         "pad": {
@@ -377,7 +379,7 @@ def run(
     result["tracking"] = tracking()
     result["gripper_step"] = gripper_step()
     result["speed"] = speed()
-    result["motion_lead_times"] = motion_lead_times(objects, progress)
+    result["motion_lead_times"] = motion_lead_times(specs, progress)
     track = result["tracking"]
     result["summary"] = {
         "incipient_lead_first_s": {

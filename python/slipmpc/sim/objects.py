@@ -435,8 +435,20 @@ def load_objects_toml(path: str | Path) -> list[ObjectSpec]:
         tables = doc["object"]
         if not isinstance(tables, list) or not tables:
             raise ObjectSpecError(f"{p}: 'object' must be a non-empty array of tables [[object]]")
-        return [ObjectSpec.from_mapping(t, f"{p}[object {i}]") for i, t in enumerate(tables)]
-    return [ObjectSpec.from_mapping(doc, str(p))]
+        specs = [ObjectSpec.from_mapping(t, f"{p}[object {i}]") for i, t in enumerate(tables)]
+    else:
+        specs = [ObjectSpec.from_mapping(doc, str(p))]
+    for spec in specs:
+        known = _BY_NORM.get(canonical_name(spec.name))
+        if known is not None and known != spec:
+            # Names identify objects: results are labelled by them and the test objects are
+            # held out of training by name, so "Domino" with other parameters would pass as it.
+            raise ObjectSpecError(
+                f"{p}: object {spec.name!r} has the name of the catalogue's {known.name!r} but "
+                f"other parameters; give it a name of its own (names are compared ignoring "
+                f"case and punctuation)"
+            )
+    return specs
 
 
 def resolve_objects(selection: str) -> list[ObjectSpec]:
