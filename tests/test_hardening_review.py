@@ -677,3 +677,21 @@ def test_an_experiment_with_a_bad_models_dir_is_one_line(
     err = capfd.readouterr().err  # the workers' stderr too
     assert "Traceback" not in err
     assert "slip_classifier.onnx: does not exist" in one_line_error(err, "experiment")
+
+
+def test_one_object_options_say_what_they_take(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["run", "--controller", "open-loop", "--object", "train"]) == 2
+    assert "--object takes one object" in one_line_error(capsys.readouterr().err, "run")
+    two = tmp_path / "two.toml"
+    two.write_text(
+        '[[object]]\nname = "A1"\nsize = [0.08, 0.05, 0.15]\nmass = 0.2\n'
+        '[[object]]\nname = "B2"\nsize = [0.08, 0.05, 0.15]\nmass = 0.2\n'
+    )
+    assert main(["demo", "--object", str(two)]) == 2
+    assert "--object takes one" in one_line_error(capsys.readouterr().err, "demo")
+    assert main(["robot", "--object", str(two)]) == 2
+    assert "catalogue object's name here, not a file" in one_line_error(
+        capsys.readouterr().err, "robot"
+    )

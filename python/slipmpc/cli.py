@@ -193,9 +193,14 @@ def _resolve_object(text: str) -> ObjectSpec:
         if len(objs) != 1:
             raise ValueError(
                 f"{text} holds {len(objs)} objects ({[o.name for o in objs]}); "
-                "`slipmpc run` carries one, put it alone in the file"
+                "--object takes one: put it alone in the file"
             )
         return objs[0]
+    if text.strip().lower() in ("train", "test", "all"):
+        raise ValueError(
+            f"--object takes one object, a catalogue name or a .toml file of one, not the set "
+            f"{text!r}"
+        )
     return get_object(text)
 
 
@@ -444,7 +449,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_sweep_options(p)
     p.set_defaults(handler=_cmd_collect)
 
-    from slipmpc.control.factory import CONTROLLERS
+    from slipmpc.control.factory import CONTROLLERS, EXTRA_CONTROLLERS
     from slipmpc.eval.experiments import EXPERIMENTS
 
     models_help = "directory of the ONNX models (default: the shipped ones)"
@@ -488,7 +493,11 @@ def build_parser() -> argparse.ArgumentParser:
         description="Carry one object along one reference motion with one controller; print "
         "RTS, MOR, DRT, ROV and ET, optionally write the time series (JSON) and a figure.",
     )
-    p.add_argument("--controller", required=True, help=f"one of {', '.join(CONTROLLERS)}")
+    p.add_argument(
+        "--controller",
+        required=True,
+        help=f"one of {', '.join((*CONTROLLERS, *EXTRA_CONTROLLERS))}",
+    )
     p.add_argument("--object", required=True, help="catalogue name or a .toml file (one object)")
     p.add_argument("--motion", default="TM-1", help="TM-1 | TM-2 | TM-3 (or tm1...; default TM-1)")
     p.add_argument(

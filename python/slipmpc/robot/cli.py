@@ -33,7 +33,7 @@ def _trial(text: str) -> str | int:
 def register(sub: Any) -> None:
     """Add ``robot`` to the CLI's subparsers ``sub``."""
     from slipmpc.arguments import file_path, path, position, unit_interval  # the main CLI's
-    from slipmpc.control.factory import CONTROLLERS
+    from slipmpc.control.factory import CONTROLLERS, EXTRA_CONTROLLERS
     from slipmpc.model_files import DEFAULT_VARIANT, PRECISIONS, VARIANTS
 
     p = sub.add_parser(
@@ -47,7 +47,11 @@ def register(sub: Any) -> None:
         "every run ends in a safe stop. See docs/robot.md.",
     )
     p.add_argument("--backend", choices=BACKENDS, default="mujoco", help=" | ".join(BACKENDS))
-    p.add_argument("--controller", default="open-loop", help=f"one of {', '.join(CONTROLLERS)}")
+    p.add_argument(
+        "--controller",
+        default="open-loop",
+        help=f"one of {', '.join((*CONTROLLERS, *EXTRA_CONTROLLERS))}",
+    )
     p.add_argument("--object", default="Domino", help="catalogue object (default Domino)")
     p.add_argument("--motion", default="TM-1", help="TM-1 | TM-2 | TM-3 (default TM-1)")
     p.add_argument("--profile", default="trapezoid", help="trapezoid | cubic | quintic")
@@ -140,6 +144,11 @@ def run_command(args: argparse.Namespace) -> int:
     from .trials import trial_task
 
     name = check_controller(args.controller)
+    if args.object.strip().lower().endswith(".toml"):
+        raise ValueError(
+            f"--object takes a catalogue object's name here, not a file ({args.object!r}); "
+            "`slipmpc run --object FILE.toml` carries user objects in the simulation"
+        )
     if args.seed < 0:
         raise ValueError(f"--seed must be an integer >= 0, got {args.seed}")
     spec = TrialSpec(
