@@ -48,6 +48,7 @@ from slipmpc.model_files import (
     STATE_NAMES,
     THRESHOLD_KEY,
 )
+from slipmpc.result_files import check_output_dir
 
 from .actp import ACTP, ACTPConfig, ACTPEncode, ACTPRollout
 from .checkpoint import load_model
@@ -656,6 +657,7 @@ def export_main(argv: Sequence[str] | None = None) -> int:
     )
     p.add_argument("--seed", type=nonneg_int, default=0, help="seed for --random [0]")
     a = p.parse_args(argv)
+    check_output_dir(a.out, "--out")  # before any model is read or built
     if a.random:
         given = [f"--{k}" for k in ("run", "actp", "classifier", "data") if getattr(a, k)]
         if given:

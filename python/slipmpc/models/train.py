@@ -615,6 +615,7 @@ def train_main(argv: Sequence[str] | None = None) -> int:
     )
     # Checked before the data are read: a finished run is not written over, and an export
     # place that cannot be written fails now, not after hours of training.
+    check_output_dir(a.out, "--out")
     held = [n for n in RUN_FILES if (Path(a.out) / n).exists()]
     if held and not a.resume:
         raise InputError(
