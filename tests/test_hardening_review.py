@@ -411,6 +411,10 @@ def test_joint_speed_helpers_check_the_twist_they_are_given() -> None:
     slowed, was = env.slow_to_joint_limits([0.1, 0, 0, 0, 0, 0])
     assert isinstance(slowed, np.ndarray)
     assert not was
+    # Beyond the Cartesian limits is not an error here: slowing it is what brings it within.
+    slowed, was = env.slow_to_joint_limits([2.0, 0, 0, 0, 0, 0])
+    assert was
+    assert 0.0 < slowed[0] < 1.7
 
 
 def test_a_reference_is_bounded_in_time_and_its_params_typed() -> None:

@@ -161,7 +161,9 @@ def hand_rotation(yaw: float) -> NDArray[np.float64]:
     return out
 
 
-def _check_twist(twist: object) -> NDArray[np.float64]:
+def _check_twist(twist: object, limits: bool = True) -> NDArray[np.float64]:
+    """``twist`` as 6 finite float64s; with ``limits``, within the Panda's Cartesian limits."""
+
     def bad() -> EnvError:  # built only when raised: repr() of every twist costs ~36 µs a step
         return EnvError(f"twist must be 6 real numbers [vx, vy, vz, wx, wy, wz], got {twist!r}")
 
@@ -176,7 +178,9 @@ def _check_twist(twist: object) -> NDArray[np.float64]:
         raise EnvError(f"twist must have shape (6,) [vx, vy, vz, wx, wy, wz], got {a.shape}")
     if not np.all(np.isfinite(a)):
         raise EnvError(f"twist must be finite, got {a.tolist()}")
-    if np.linalg.norm(a[:3]) > MAX_LINEAR_SPEED or np.linalg.norm(a[3:]) > MAX_ANGULAR_SPEED:
+    if limits and (
+        np.linalg.norm(a[:3]) > MAX_LINEAR_SPEED or np.linalg.norm(a[3:]) > MAX_ANGULAR_SPEED
+    ):
         raise EnvError(
             f"twist {np.round(a, 3).tolist()} exceeds the Panda's Cartesian limits "
             f"(|v| <= {MAX_LINEAR_SPEED} m/s, |w| <= {MAX_ANGULAR_SPEED} rad/s)"
@@ -644,19 +648,19 @@ class SlipEnv:
         scales: a twist beyond the joint limits aborts the motion, as on a Franka.
 
         Raises:
-            EnvError: the twist is not 6 finite numbers within the Cartesian limits, or
-                ``margin`` is not in (0, 1].
+            EnvError: the twist is not 6 finite numbers, or ``margin`` is not in (0, 1].
         """
         if not (is_real(margin) and 0.0 < margin <= 1.0):
             raise EnvError(f"margin must be a number in (0, 1], got {margin!r}")
-        return self._ctrl.joint_speed_scale(_check_twist(twist), float(margin))
+        # Not held to the Cartesian limits: slowing a twist may be what brings it within them.
+        return self._ctrl.joint_speed_scale(_check_twist(twist, limits=False), float(margin))
 
     def slow_to_joint_limits(
         self, twist: NDArray[np.float64], margin: float = 0.95
     ) -> tuple[NDArray[np.float64], bool]:
         """``twist`` [6] slowed along its own direction by :meth:`joint_speed_scale`, and
         whether it was: what the robot side sends where the joints could not follow it."""
-        a = _check_twist(twist)
+        a = _check_twist(twist, limits=False)
         scale = self.joint_speed_scale(a, margin)
         return (a * scale, True) if scale < 1.0 else (a, False)
 
