@@ -624,6 +624,11 @@ def test_the_same_data_set_twice_is_refused(tmp_path: Path) -> None:
         load_trials([a, b])
     with pytest.raises(ModelFileError, match="hold the same bytes"):
         load_trials([a, a])
+    (tmp_path / "other").mkdir()
+    c = tmp_path / "other" / "a.h5"  # other bytes, the same name: the ids would collide
+    c.write_bytes(b"\x89HDF\r\n\x1a\nother trials")
+    with pytest.raises(ModelFileError, match="have the same name: trial ids are"):
+        load_trials([a, c])
 
 
 def test_a_user_object_may_not_take_a_catalogue_name(tmp_path: Path) -> None:

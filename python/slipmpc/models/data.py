@@ -36,6 +36,15 @@ def load_trials(
     if isinstance(paths, str | Path):
         paths = [paths]
     _refuse_repeated([Path(p) for p in paths])
+    stems: dict[str, Path] = {}
+    for named in map(Path, paths):
+        if named.stem in stems and stems[named.stem] != named:
+            raise ModelFileError(
+                f"data sets {str(stems[named.stem])!r} and {str(named)!r} have the same name: "
+                f"trial ids are <file name>/<trial> (a run's split.json lists them), so give "
+                f"each data set a name of its own"
+            )
+        stems[named.stem] = named
     trials: list[Trial] = []
     for path in paths:
         p = Path(path)
