@@ -32,6 +32,7 @@ FORBIDDEN: dict[str, set[str]] = {
     "robot": {"models", "gym", "cli"},
     "sweep": {"sim", "data", "models", "control", "eval", "robot", "gym", "video", "cli"},
     "arguments": {"sim", "data", "models", "control", "eval", "robot", "gym", "video", "cli"},
+    "values": {"sim", "data", "models", "control", "eval", "robot", "gym", "video", "cli"},
 }
 
 

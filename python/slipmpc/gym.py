@@ -108,7 +108,7 @@ from slipmpc.sim.trajectories import (
     PROFILES,
     reference_twists,
 )
-from slipmpc.sim.values import is_real
+from slipmpc.values import is_real
 
 ACTION_LINEAR = round(MAX_LINEAR_SPEED / math.sqrt(3.0) - 5e-3, 2)
 """m/s, the bound of each linear action component (0.98: any action keeps |v| ≤ 1.7 m/s)."""

@@ -34,7 +34,7 @@ from slipmpc.control.interface import StepInfo
 from slipmpc.result_files import file_kind
 from slipmpc.sim.env import SlipEnv
 from slipmpc.sim.render import OverlayText, RenderConfig, SceneRenderer, TactileOverlay
-from slipmpc.sim.values import is_real
+from slipmpc.values import is_real
 
 VIDEO_FORMATS: tuple[str, ...] = (".mp4", ".gif")
 """The extensions a video may have."""

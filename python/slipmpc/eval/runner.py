@@ -38,7 +38,7 @@ from slipmpc.sim.trajectories import (
     check_position,
     reference_twists,
 )
-from slipmpc.sim.values import is_real
+from slipmpc.values import is_real
 
 from .metrics import TrialMetrics, trial_metrics
 

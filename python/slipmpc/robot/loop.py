@@ -38,7 +38,6 @@ is the last resort. :meth:`RobotLoop.run` returns a :class:`LoopResult` in every
 from __future__ import annotations
 
 import math
-import numbers
 import signal
 import threading
 import time
@@ -56,6 +55,7 @@ from slipmpc.control.baselines import SlipDetector
 from slipmpc.control.interface import Controller, History, TrialInfo
 from slipmpc.control.reference import motion_steps
 from slipmpc.result_files import write_json
+from slipmpc.values import is_integer, is_real
 
 from .limits import CartesianLimits, LimitError, acceleration_bounds, clip_command, stop_ramp
 from .timing import Pacer, TimingStats
@@ -85,19 +85,6 @@ class StopSignal(KeyboardInterrupt):
 
 #: The control periods a :class:`Task` takes, s.
 MIN_TASK_DT, MAX_TASK_DT = 1e-3, 1.0
-
-
-def _is_real(value: object) -> bool:
-    """A real number (numpy's scalars too), not a bool, which Python counts as 0 or 1."""
-    return isinstance(value, numbers.Real) and not isinstance(value, bool | np.bool_)
-
-
-def _is_integer(value: object, low: int) -> bool:
-    return (
-        isinstance(value, numbers.Integral)
-        and not isinstance(value, bool | np.bool_)
-        and int(value) >= low
-    )
 
 
 @dataclass(frozen=True)
@@ -141,7 +128,7 @@ class Task:
         if not np.all(np.isfinite(ref)):
             raise ValueError("a task's reference must be finite")
         object.__setattr__(self, "reference", ref)
-        if not (_is_real(self.dt) and MIN_TASK_DT <= self.dt <= MAX_TASK_DT):
+        if not (is_real(self.dt) and MIN_TASK_DT <= self.dt <= MAX_TASK_DT):
             raise ValueError(
                 f"a task's dt must be a control period in [{MIN_TASK_DT:g}, {MAX_TASK_DT:g}] s, "
                 f"got {self.dt!r}"
@@ -150,13 +137,13 @@ class Task:
         for key in ("object_name", "motion", "profile"):
             if not isinstance(getattr(self, key), str):
                 raise ValueError(f"a task's {key} must be a str, got {getattr(self, key)!r}")
-        if not _is_integer(self.seed, 0):
+        if not is_integer(self.seed, 0):
             raise ValueError(f"a task's seed must be an integer >= 0, got {self.seed!r}")
-        if not (_is_real(self.grip_force) and 0.0 <= self.grip_force < math.inf):
+        if not (is_real(self.grip_force) and 0.0 <= self.grip_force < math.inf):
             raise ValueError(
                 f"a task's grip_force must be a finite number of N >= 0, got {self.grip_force!r}"
             )
-        if not (_is_real(self.safe_force) and self.safe_force > 0.0):  # NaN fails too
+        if not (is_real(self.safe_force) and self.safe_force > 0.0):  # NaN fails too
             raise ValueError(
                 f"a task's safe_force must be a number of N > 0 (inf: unknown), got "
                 f"{self.safe_force!r}"
@@ -167,7 +154,7 @@ class Task:
         if self.max_steps is None:
             finish = max(round(FINISH_TIME_MIN / self.dt), motion_steps(ref))
             object.__setattr__(self, "max_steps", len(ref) + finish)
-        elif not _is_integer(self.max_steps, 1):
+        elif not is_integer(self.max_steps, 1):
             raise ValueError(f"max_steps must be a positive integer, got {self.max_steps!r}")
         else:
             object.__setattr__(self, "max_steps", int(self.max_steps))
@@ -235,7 +222,7 @@ class StopBounds:
     def deceleration(self, dt: float) -> tuple[float, float]:
         """The slowest-component deceleration the bounds allow, (m/s², rad/s²), over control
         periods of ``dt`` s (> 0)."""
-        if not (_is_real(dt) and math.isfinite(dt) and dt > 0.0):
+        if not (is_real(dt) and math.isfinite(dt) and dt > 0.0):
             raise ValueError(f"dt must be a finite number of s > 0, got {dt!r}")
         lin = min(min(-v for v in self.lower[:3]), min(self.upper[:3])) / dt
         ang = min(min(-v for v in self.lower[3:]), min(self.upper[3:])) / dt
@@ -343,9 +330,9 @@ class LoopConfig:
 
     def __post_init__(self) -> None:
         t = self.step_timeout
-        if t is not None and not (_is_real(t) and math.isfinite(t) and t > 0):
+        if t is not None and not (is_real(t) and math.isfinite(t) and t > 0):
             raise ValueError(f"step_timeout must be a finite number of s > 0 or None, got {t!r}")
-        if not (_is_real(self.spin) and 0.0 <= self.spin < 1.0):
+        if not (is_real(self.spin) and 0.0 <= self.spin < 1.0):
             raise ValueError(f"spin must be in [0, 1) s, got {self.spin!r}")
         if self.stop_bounds is not None and not isinstance(self.stop_bounds, StopBounds):
             raise ValueError(

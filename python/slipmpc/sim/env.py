@@ -59,7 +59,7 @@ from slipmpc.sim.trajectories import (
     check_position,
     reference_twists,
 )
-from slipmpc.sim.values import is_real
+from slipmpc.values import is_real
 
 _CTRL_LAYOUT = (
     tuple(f"pos{i}" for i in range(1, 8))
@@ -650,18 +650,22 @@ class SlipEnv:
         Raises:
             EnvError: the twist is not 6 finite numbers, or ``margin`` is not in (0, 1].
         """
+        return self._joint_speed_scale(_check_twist(twist, limits=False), margin)
+
+    def _joint_speed_scale(self, twist: NDArray[np.float64], margin: float) -> float:
+        # The twist checked by the caller, not held to the Cartesian limits: slowing a twist
+        # may be what brings it within them.
         if not (is_real(margin) and 0.0 < margin <= 1.0):
             raise EnvError(f"margin must be a number in (0, 1], got {margin!r}")
-        # Not held to the Cartesian limits: slowing a twist may be what brings it within them.
-        return self._ctrl.joint_speed_scale(_check_twist(twist, limits=False), float(margin))
+        return self._ctrl.joint_speed_scale(twist, float(margin))
 
     def slow_to_joint_limits(
         self, twist: NDArray[np.float64], margin: float = 0.95
     ) -> tuple[NDArray[np.float64], bool]:
         """``twist`` [6] slowed along its own direction by :meth:`joint_speed_scale`, and
         whether it was: what the robot side sends where the joints could not follow it."""
-        a = _check_twist(twist, limits=False)
-        scale = self.joint_speed_scale(a, margin)
+        a = _check_twist(twist, limits=False)  # once per step: the robot side calls it each
+        scale = self._joint_speed_scale(a, margin)
         return (a * scale, True) if scale < 1.0 else (a, False)
 
     def step(self, twist: object, force: float | None = None) -> Observation:

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from slipmpc.contract import MHZ2_MAX_FORCE, MHZ2_MIN_FORCE
-from slipmpc.sim.values import is_real
+from slipmpc.values import is_real
 
 GripperKind = Literal["franka", "mhz2"]
 GRIPPER_KINDS: tuple[str, ...] = ("franka", "mhz2")

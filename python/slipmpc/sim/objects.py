@@ -39,7 +39,7 @@ import numpy as np
 
 from slipmpc.contract import MHZ2_MAX_FORCE
 from slipmpc.result_files import file_kind
-from slipmpc.sim.values import is_real
+from slipmpc.values import is_real
 
 #: Largest object width along the grip axis that fits between the open fingers (m).
 MAX_GRIP_WIDTH = 0.075

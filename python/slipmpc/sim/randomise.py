@@ -37,7 +37,7 @@ from slipmpc.sim.objects import (
 )
 from slipmpc.sim.tactile import SensorDrift
 from slipmpc.sim.trajectories import WORKSPACE
-from slipmpc.sim.values import is_real
+from slipmpc.values import is_real
 
 Range = tuple[float, float]
 

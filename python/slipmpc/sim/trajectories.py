@@ -38,7 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from slipmpc.sim.values import is_real
+from slipmpc.values import is_real
 
 PROFILES: tuple[str, ...] = ("trapezoid", "cubic", "quintic")
 MOTIONS: tuple[str, ...] = ("tm1", "tm2", "tm3")
