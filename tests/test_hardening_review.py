@@ -596,6 +596,19 @@ def test_train_never_writes_over_a_finished_run_and_checks_export_first(
     assert "--export" in one_line_error(capsys.readouterr().err, "train")
 
 
+def test_train_ensemble_never_writes_over_a_finished_ensemble(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    pytest.importorskip("torch")
+    (tmp_path / "ensemble.pt").write_bytes(b"trained")
+    argv = ["train-ensemble", "--run", str(tmp_path), "--data", str(tmp_path / "none.h5")]
+    assert main(argv) == 2  # before the run's ACTP or the (missing) data are read
+    assert "already holds a training run (ensemble.pt); --resume it" in one_line_error(
+        capsys.readouterr().err, "train-ensemble"
+    )
+    assert (tmp_path / "ensemble.pt").read_bytes() == b"trained"
+
+
 def test_random_weights_are_never_exported_over_trained_models(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -686,6 +699,11 @@ def test_an_experiment_with_a_bad_models_dir_is_one_line(
     err = capfd.readouterr().err  # the workers' stderr too
     assert "Traceback" not in err
     assert "slip_classifier.onnx: does not exist" in one_line_error(err, "experiment")
+    assert not (tmp_path / "e").exists()  # nothing written: no empty folder left behind
+    kept = tmp_path / "kept"
+    kept.mkdir()
+    assert main(["experiment", "--quiet", "table2", "--out", str(kept), "--models-dir", "/x"]) == 2
+    assert kept.is_dir()  # a folder that was there stays
 
 
 def test_one_object_options_say_what_they_take(

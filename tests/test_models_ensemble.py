@@ -210,6 +210,11 @@ def test_members_differ_and_training_writes_a_run(tmp_path: Path) -> None:
     assert (bound >= th).any(axis=1)[anywhere].mean() >= 0.9
     saved = json.loads((tmp_path / ENSEMBLE_METRICS_FILE).read_text())
     assert saved["members"][0]["wall_time_s"] >= 0
+    # Training again without resume would replace the ensemble: refused, the file kept.
+    before = (tmp_path / ENSEMBLE_FILE).read_bytes()
+    with pytest.raises(InputError, match=r"already holds a training run \(ensemble.pt, "):
+        train_ensemble(actp, trials[:10], trials[10:], tmp_path, cfg)
+    assert (tmp_path / ENSEMBLE_FILE).read_bytes() == before
     # Resuming a finished run retrains nothing and gives the same ensemble.
     again, _ = train_ensemble(actp, trials[:10], trials[10:], tmp_path, cfg, resume=True)
     for k, v in ens.state_dict().items():

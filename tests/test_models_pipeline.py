@@ -109,6 +109,18 @@ def test_training_lowers_the_loss_and_writes_a_run(run_dir: Path) -> None:
         assert (run_dir / f).is_file()
 
 
+def test_training_from_python_never_writes_over_a_finished_run(
+    run_dir: Path, trials: list[Trial]
+) -> None:
+    from slipmpc import InputError
+    from slipmpc.models.train import train_models
+
+    before = (run_dir / "actp.pt").read_bytes()
+    with pytest.raises(InputError, match=r"already holds a training run \(actp.pt, .*resume=True"):
+        train_models(trials, run_dir)
+    assert (run_dir / "actp.pt").read_bytes() == before
+
+
 # Tiny data: its validation windows hold no slip, so the threshold calibration warns.
 @pytest.mark.filterwarnings("ignore:no threshold reaches slip recall")
 def test_resume_continues_where_the_run_stopped(dataset: Path, tmp_path: Path) -> None:

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from slipmpc.result_files import plain, write_json, write_text
+from slipmpc.result_files import ResultWriteError, plain, write_json, write_text
 
 RESULTS = Path(__file__).resolve().parent.parent / "docs" / "results"
 
@@ -52,8 +52,9 @@ def test_a_failed_write_keeps_the_previous_file(tmp_path: Path, monkeypatch) -> 
         raise OSError(28, "No space left on device")
 
     monkeypatch.setattr(os, "fsync", disk_full)
-    with pytest.raises(OSError, match="No space"):
+    with pytest.raises(ResultWriteError, match=r"^cannot write '.*r.json': No space left") as e:
         write_text(path, "{half")
+    assert e.value.errno == 28
     assert strict_load(path.read_text()) == {"good": 1}
     assert sorted(p.name for p in tmp_path.iterdir()) == ["r.json"]  # no .partial left
 
@@ -64,3 +65,10 @@ def test_shipped_result_files_are_strict_json() -> None:
     assert files, RESULTS
     for f in files:
         strict_load(f.read_text())
+
+
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="needs /dev/full")
+def test_a_device_that_refuses_the_bytes_is_named_in_the_error() -> None:
+    # Written in place like any character device; the kernel's ENOSPC alone named no file.
+    with pytest.raises(ResultWriteError, match=r"^cannot write '/dev/full': No space left"):
+        write_json("/dev/full", {"x": 1})

@@ -28,7 +28,6 @@ from slipmpc.video import (
     TrialRecorder,
     VideoError,
     check_video_path,
-    partial_path,
     probe_video,
 )
 
@@ -36,6 +35,11 @@ from slipmpc.video import (
 START, GOAL = (0.4, -0.3, 0.3), (0.35, -0.19, 0.3)
 SHORT = ["--start", "0.4,-0.3,0.3", "--goal", "0.35,-0.19,0.3"]
 SPEC = TrialSpec("Domino", "tm1", "trapezoid", start=START, goal=GOAL)
+
+
+def partials(path: Path) -> list[Path]:
+    """The partial files a video of ``path`` is written to until it is complete."""
+    return sorted(path.parent.glob(f"{path.stem}.*.partial{path.suffix}"))
 
 
 def _trial(video: TrialRecorder | None = None) -> TrialLog:
@@ -51,7 +55,7 @@ def test_an_mp4_has_one_frame_per_control_step_at_the_control_rate(tmp_path: Pat
     info = probe_video(path)
     assert (info.frames, info.width, info.height) == (steps + 1, 640, 480)
     assert info.fps == pytest.approx(20.0)
-    assert not partial_path(path).exists()
+    assert not partials(path)
     # The renderer only reads the simulation: the trial is the one run without it.
     plain = _trial()
     np.testing.assert_array_equal(plain.rotation_deg, log.rotation_deg)
@@ -108,13 +112,26 @@ def test_an_aborted_recording_keeps_the_earlier_video_and_leaves_no_partial(
     def record_then_fail() -> None:
         with TrialRecorder(path) as rec:
             rec(env, obs, None)
-            assert partial_path(path).exists()
+            assert partials(path)
             raise RuntimeError("stopped")
 
     with pytest.raises(RuntimeError, match="stopped"):
         record_then_fail()
     assert path.read_bytes() == b"earlier video"
-    assert not partial_path(path).exists()
+    assert not partials(path)
+
+
+def test_a_user_file_named_like_a_partial_is_never_written_over(tmp_path: Path) -> None:
+    path = tmp_path / "trial.gif"
+    mine = tmp_path / "trial.partial.gif"  # a name the writer might have taken for its own
+    mine.write_bytes(b"the user's")
+    env = SlipEnv()
+    obs = env.reset("Domino", "tm1", "trapezoid", START, GOAL)
+    with TrialRecorder(path, RenderConfig(width=64, height=48)) as rec:
+        rec(env, obs, None)
+    assert probe_video(path).frames == 1
+    assert mine.read_bytes() == b"the user's"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["trial.gif", "trial.partial.gif"]
 
 
 @pytest.mark.parametrize(
@@ -223,7 +240,7 @@ def test_without_the_gl_library_the_error_is_one_line_naming_the_package(tmp_pat
             "Debian/Ubuntu: apt-get install libosmesa6"
         ]
         assert not out.exists()
-        assert not partial_path(out).exists()
+        assert not partials(out)
     else:
         assert r.returncode == 0, r.stderr
         assert probe_video(out).frames > 10

@@ -75,6 +75,14 @@ class OutputPathError(ValueError):
     """A path results cannot be written to; the message says why and what is allowed."""
 
 
+class ResultWriteError(OSError):
+    """Writing a result file failed part way (disk full, an I/O error); the message names the
+    file and the system's reason. A regular file already there is left as it was."""
+
+    def __str__(self) -> str:  # the message, without OSError's "[Errno 28]" in front
+        return str(self.strerror)
+
+
 def file_kind(mode: int) -> str:
     """What a file of ``st_mode`` ``mode`` is, for messages: "a FIFO", "a directory", ..."""
     for test, name in (
@@ -305,10 +313,21 @@ def write_bytes(path: str | Path, data: bytes) -> Path:
     Raises:
         OutputPathError: ``path`` is a directory, block device or socket, or a file is in the
             way of its directory.
-        OSError: the write itself failed (disk full, permission); a regular file is then left
-            as it was.
+        ResultWriteError: the write itself failed (disk full, an I/O error); a regular file is
+            then left as it was.
     """
     path = Path(path)
+    try:
+        return _write_bytes(path, data)
+    except OutputPathError:
+        raise
+    except OSError as exc:  # the bare errno text would not say which file
+        raise ResultWriteError(
+            exc.errno, f"cannot write {str(path)!r}: {exc.strerror or exc}"
+        ) from exc
+
+
+def _write_bytes(path: Path, data: bytes) -> Path:
     st = _stat(path, "output")
     if st is not None:
         _refuse_kind(path, st, "output")
@@ -410,6 +429,7 @@ __all__ = [
     "FIGURE_FORMATS",
     "INPUT_SUFFIXES",
     "OutputPathError",
+    "ResultWriteError",
     "check_distinct",
     "check_output",
     "check_output_dir",

@@ -9,7 +9,7 @@ So a trial of ``T`` steps gives ``T + 1`` frames at the control rate (20 Hz).
 
 Formats, by the file's extension: ``.mp4`` (H.264, yuv420p, through the ffmpeg binary that
 ``imageio-ffmpeg`` bundles: ``pip install 'slipmpc[video]'``) and ``.gif`` (Pillow, no ffmpeg).
-A video is written beside its target as ``<stem>.partial<ext>`` and renamed over it when
+A video is written beside its target as ``<stem>.<random>.partial<ext>`` and renamed over it when
 complete, so a failed or interrupted trial never leaves half a video, nor destroys the
 previous one.
 """
@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 import os
+import secrets
 import stat
 import tempfile
 from collections.abc import Generator
@@ -113,9 +114,19 @@ def ffmpeg_exe() -> str:
     return exe
 
 
-def partial_path(path: Path) -> Path:
-    """Where a video is written until it is complete: ``<stem>.partial<ext>`` beside it."""
-    return path.with_name(f"{path.stem}.partial{path.suffix}")
+def create_partial(path: Path) -> Path:
+    """Create the new, empty file a video is written to until it is complete:
+    ``<stem>.<random>.partial<ext>`` beside ``path`` (created exclusively, so it is never a
+    file of the user's that happens to have the name)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC
+    while True:
+        partial = path.with_name(f"{path.stem}.{secrets.token_hex(4)}.partial{path.suffix}")
+        try:
+            os.close(os.open(partial, flags, 0o666))
+        except FileExistsError:
+            continue
+        return partial
 
 
 def written(path: Path, frames: int, replaced: bool) -> str:
@@ -204,9 +215,7 @@ class VideoWriter(_Finishes):
         self.fps = float(fps)
         self.size = (int(w), int(h))
         self.frames = 0
-        self._tmp = partial_path(self.path)
-        self._tmp.parent.mkdir(parents=True, exist_ok=True)
-        self._tmp.touch()  # now, not when ffmpeg gets to it: a path that fails, fails here
+        self._tmp = create_partial(self.path)  # now, not in ffmpeg: a bad path fails here
         self._gif: list[Any] = []
         self._mp4: Generator[None, bytes | None, None] | None = None
         if self.path.suffix.lower() == ".mp4":
@@ -445,8 +454,8 @@ __all__ = [
     "VideoWriter",
     "check_video_folder",
     "check_video_path",
+    "create_partial",
     "ffmpeg_exe",
-    "partial_path",
     "probe_video",
     "written",
 ]

@@ -19,6 +19,7 @@ the cores (:func:`slipmpc.eval.parallel.run_jobs`).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import platform
@@ -1057,8 +1058,15 @@ def run_experiment(name: str, cfg: ExperimentConfig) -> dict[str, Any]:
 
         check_video_folder(cfg.out / VIDEO_DIR)
         check_rendering()
+    created = not cfg.out.exists()
     cfg.out.mkdir(parents=True, exist_ok=True)
-    return RUNNERS[name](cfg)
+    try:
+        return RUNNERS[name](cfg)
+    except BaseException:
+        if created:  # a run that failed before writing anything leaves no empty folder behind
+            with contextlib.suppress(OSError):
+                cfg.out.rmdir()  # only when empty: results already written stay
+        raise
 
 
 __all__ = ["EXPERIMENTS", "ExperimentConfig", "run_experiment"]

@@ -72,6 +72,7 @@ from .train import (
     MAX_SEED,
     MAX_THREADS,
     check_settings,
+    refuse_finished_run,
 )
 from .windows import Trial, make_windows
 
@@ -81,6 +82,8 @@ ENSEMBLE_METRICS_FILE = "ensemble_metrics.json"
 """Its training metrics (per member: validation loss, epochs, wall time; thresholds)."""
 ENSEMBLE_STATE_DIR = "ensemble_state"
 """Per-member resume state (``member{k}_state.pt``) in the run directory."""
+ENSEMBLE_RUN_FILES = (ENSEMBLE_FILE, ENSEMBLE_METRICS_FILE)
+"""What a finished ensemble leaves in its run (retraining without ``resume`` is refused)."""
 DEFAULT_KAPPA = 1.0
 """κ of the bound ``mean + κ · std`` whose threshold the graphs carry."""
 KAPPA_GRID: tuple[float, ...] = (0.0, 0.5, 1.0, 2.0, 3.0)
@@ -565,6 +568,7 @@ def train_ensemble(
 
     cfg = cfg or EnsembleTrainConfig()
     out = Path(out_dir)
+    refuse_finished_run(out, ENSEMBLE_RUN_FILES, resume, "pass resume=True or another out_dir")
     state_dir = out / ENSEMBLE_STATE_DIR
     state_dir.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(cfg.threads)
@@ -746,6 +750,7 @@ def train_ensemble_main(argv: Sequence[str] | None = None) -> int:
         seed=a.seed,
     )
     run = Path(a.run)
+    refuse_finished_run(run, ENSEMBLE_RUN_FILES, a.resume, "--resume it or train another --run")
     split_path = run / "split.json"
     if not split_path.is_file():
         raise ModelFileError(f"{str(split_path)!r} does not exist; give a `slipmpc train` run")

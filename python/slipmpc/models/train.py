@@ -62,6 +62,17 @@ RUN_FILES = (
 MAX_HIDDEN, MAX_THREADS, MAX_EPOCHS, MAX_BATCH, MAX_SEED = 4096, 256, 100_000, 1 << 20, 2**53
 
 
+def refuse_finished_run(out: str | Path, files: Sequence[str], resume: bool, advice: str) -> None:
+    """Refuse a run directory that already holds any of ``files`` unless the run is resumed.
+
+    Raises:
+        InputError: naming the files found and ``advice`` (how to resume or where else to go).
+    """
+    held = [n for n in files if (Path(out) / n).exists()]
+    if held and not resume:
+        raise InputError(f"{str(out)!r} already holds a training run ({', '.join(held)}); {advice}")
+
+
 def check_settings(
     config: object,
     integers: Sequence[tuple[str, int, int]],
@@ -396,16 +407,20 @@ def train_models(
 
     Args:
         trials: all trials (test-object trials are set aside, never trained on).
-        out_dir: run directory (created).
+        out_dir: run directory (created; one that holds a run is refused unless ``resume``).
         cfg: hyper-parameters.
         resume: continue from the ``*_state.pt`` files of an interrupted run.
         data_info: provenance recorded in ``metrics.json`` (file names, sha256).
 
     Returns:
         The metrics dict also written to ``out_dir/metrics.json``.
+
+    Raises:
+        InputError: ``out_dir`` holds a run and ``resume`` is false, or the trials are too few.
     """
     cfg = cfg or TrainConfig()
     out = Path(out_dir)
+    refuse_finished_run(out, RUN_FILES, resume, "pass resume=True or another out_dir")
     out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(cfg.threads)
     _seed_all(cfg.seed)
@@ -616,12 +631,7 @@ def train_main(argv: Sequence[str] | None = None) -> int:
     # Checked before the data are read: a finished run is not written over, and an export
     # place that cannot be written fails now, not after hours of training.
     check_output_dir(a.out, "--out")
-    held = [n for n in RUN_FILES if (Path(a.out) / n).exists()]
-    if held and not a.resume:
-        raise InputError(
-            f"{str(a.out)!r} already holds a training run ({', '.join(held)}); --resume it or "
-            f"give another --out"
-        )
+    refuse_finished_run(a.out, RUN_FILES, a.resume, "--resume it or give another --out")
     if a.export is not None:
         check_output_dir(a.export, "--export")
     trials = load_trials(a.data, limit=a.limit_trials)
