@@ -248,7 +248,7 @@ def test_without_the_gl_library_the_error_is_one_line_naming_the_package(tmp_pat
 
 def test_a_tagged_job_is_named_and_titled_with_its_tag() -> None:
     from slipmpc.eval.experiments import ABLATION
-    from slipmpc.eval.videos import trial_title
+    from slipmpc.eval.runner import trial_title
 
     spec = TrialSpec("Domino", "tm1", "trapezoid", seed=3)
     plain = video_name(4, "proactive", spec)

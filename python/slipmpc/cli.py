@@ -254,7 +254,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if args.video is None:
         log = run_trial(SlipEnv(), controller, spec, monitor)
     else:
-        from slipmpc.eval.videos import trial_title
+        from slipmpc.eval.runner import trial_title
         from slipmpc.video import TrialRecorder, written
 
         replaces = args.video.exists()

@@ -30,7 +30,7 @@ from slipmpc.sim.env import SlipEnv
 from slipmpc.sim.randomise import Randomisation
 from slipmpc.sweep import BACKENDS, Backend, BackendError, run_tasks
 
-from .runner import TrialSpec, run_trial
+from .runner import TrialSpec, run_trial, trial_title
 
 __all__ = ["BACKENDS", "Backend", "BackendError", "Job", "TrialResult", "run_jobs", "run_tasks"]
 
@@ -131,8 +131,6 @@ class _Worker:
         controller = self.controller(job.controller, job.overrides)
         if job.video:
             from slipmpc.video import TrialRecorder
-
-            from .videos import trial_title
 
             with TrialRecorder(
                 job.video, title=trial_title(job.controller, job.spec, job.tag)

@@ -75,6 +75,14 @@ def motion_label(motion: str) -> str:
     return f"TM-{normalise_motion(motion)[2:]}"
 
 
+def trial_title(controller: str, spec: TrialSpec, tag: str = "") -> str:
+    """``proactive: Domino, TM-1 trapezoid, seed 0``: the first line of a video's overlay;
+    a job's ``tag`` (e.g. Table 1's ablation) follows the controller in brackets."""
+    task = f"{spec.object_name}, {motion_label(spec.motion)} {spec.profile}"
+    who = f"{controller} ({tag})" if tag else controller
+    return f"{who}: {task}, seed {spec.seed}"
+
+
 @dataclass(frozen=True)
 class TrialSpec:
     """One trial's task.
@@ -459,4 +467,5 @@ __all__ = [
     "normalise_profile",
     "run_trial",
     "saturate",
+    "trial_title",
 ]

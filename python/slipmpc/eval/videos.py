@@ -20,14 +20,6 @@ VIDEO_DIR = "videos"
 """The folder under an experiment's ``--out`` that holds its videos."""
 
 
-def trial_title(controller: str, spec: TrialSpec, tag: str = "") -> str:
-    """``proactive: Domino, TM-1 trapezoid, seed 0``: the first line of a video's overlay;
-    a job's ``tag`` (e.g. Table 1's ablation) follows the controller in brackets."""
-    task = f"{spec.object_name}, {motion_label(spec.motion)} {spec.profile}"
-    who = f"{controller} ({tag})" if tag else controller
-    return f"{who}: {task}, seed {spec.seed}"
-
-
 def video_name(
     index: int, controller: str, spec: TrialSpec, ext: str = ".mp4", tag: str = ""
 ) -> str:
@@ -52,4 +44,4 @@ def with_videos(jobs: Sequence[Job], folder: Path, n: int, ext: str = ".mp4") ->
     ]
 
 
-__all__ = ["VIDEO_DIR", "trial_title", "video_name", "with_videos"]
+__all__ = ["VIDEO_DIR", "video_name", "with_videos"]

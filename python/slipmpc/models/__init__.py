@@ -60,7 +60,7 @@ def __getattr__(name: str) -> Any:
 
 def train_main(argv: Sequence[str] | None = None) -> int:
     """``slipmpc train`` (see ``slipmpc train --help``)."""
-    from .train import train_main as f
+    from .train_cli import train_main as f
 
     return f(argv)
 

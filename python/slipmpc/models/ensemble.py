@@ -815,13 +815,13 @@ def import_ensemble(path: str | Path, actp: ACTP) -> tuple[SlipEnsemble, dict[st
     The members' LSTMs are the graph's LSTM nodes with the members' input size, in graph
     order; each head is found from its biases (``ensemble.members.{k}.fc*.bias``). The
     rebuilt ensemble, behind ``actp``, must reproduce the graph to
-    :data:`.export.PARITY_TOL` (which also checks that ``actp`` is the graph's forward model).
+    :data:`.parity.PARITY_TOL` (which also checks that ``actp`` is the graph's forward model).
 
     Raises:
         ModelFileError: unreadable file, not an ensemble graph, or no parity.
     """
-    from .export import PARITY_TOL, _example_inputs
     from .onnx_import import _read
+    from .parity import PARITY_TOL, example_inputs
 
     p = Path(path)
     graph, inits, meta = _read(p)
@@ -872,7 +872,7 @@ def import_ensemble(path: str | Path, actp: ACTP) -> tuple[SlipEnsemble, dict[st
     except (RuntimeError, KeyError) as e:
         raise ModelFileError(f"model {p}: weights do not fit the ensemble ({e})") from e
     rng = np.random.default_rng(0)
-    ex = _example_inputs(actp, 3, rng)
+    ex = example_inputs(actp, 3, rng)
     with torch.no_grad():
         st = actp.encode(
             torch.from_numpy(ex["tactile_context"]), torch.from_numpy(ex["robot_context"])

@@ -53,6 +53,7 @@ from slipmpc.result_files import check_output_dir
 from .actp import ACTP, ACTPConfig, ACTPEncode, ACTPRollout
 from .checkpoint import load_model
 from .classifier import ClassifierConfig, FusedACTPClassifier, SlipClassifier
+from .parity import PARITY_TOL, example_inputs
 from .train import MAX_HIDDEN
 from .windows import Windows
 
@@ -60,8 +61,6 @@ if TYPE_CHECKING:
     from .ensemble import SlipEnsemble
 
 OPSET = 17
-PARITY_TOL = 1e-4
-"""Maximum absolute difference allowed between torch and onnxruntime outputs."""
 
 
 class _RolloutSlip(nn.Module):
@@ -114,24 +113,6 @@ def _export(
     onnx.save(model, str(path))
     # Last: the stamp hashes the file as saved (mf.read_model checks it at every load).
     mf.stamp_file(path)
-
-
-def _example_inputs(actp: ACTP, batch: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
-    """Random raw-unit inputs spread over ±1.5 x the training range of each channel."""
-    cfg = actp.config
-    c, s = actp.tactile_center.numpy(), actp.tactile_scale.numpy()
-    m, d = actp.twist_mean.numpy(), actp.twist_std.numpy()
-    return {
-        "tactile_context": (
-            c + s * rng.uniform(-1.5, 1.5, (batch, cfg.context, cfg.tactile_dim))
-        ).astype(np.float32),
-        "robot_context": (m + d * rng.normal(size=(batch, cfg.context, cfg.twist_dim))).astype(
-            np.float32
-        ),
-        "actions": (m + d * rng.normal(size=(batch, cfg.horizon, cfg.twist_dim))).astype(
-            np.float32
-        ),
-    }
 
 
 def model_id(actp: ACTP, classifier: SlipClassifier) -> str:
@@ -199,7 +180,7 @@ def export_models(
     ident = model_id(actp, classifier)
     md = model_metadata(actp, classifier, {**(meta or {}), MODEL_ID_KEY: ident})
     rng = np.random.default_rng(0)
-    ex = {k: torch.from_numpy(v) for k, v in _example_inputs(actp, 2, rng).items()}
+    ex = {k: torch.from_numpy(v) for k, v in example_inputs(actp, 2, rng).items()}
     args3 = (ex["tactile_context"], ex["robot_context"], ex["actions"])
     b = {0: "B"}
     files: dict[str, Path] = {}
@@ -341,8 +322,7 @@ def export_ensemble(
     md = model_metadata(actp, classifier, {**(meta or {}), MODEL_ID_KEY: ident})
     md.update(graph_metadata(ensemble, emeta))
     ex = {
-        k: torch.from_numpy(v)
-        for k, v in _example_inputs(actp, 2, np.random.default_rng(0)).items()
+        k: torch.from_numpy(v) for k, v in example_inputs(actp, 2, np.random.default_rng(0)).items()
     }
     args3 = (ex["tactile_context"], ex["robot_context"], ex["actions"])
     files = {
@@ -411,7 +391,7 @@ def check_ensemble_parity(
     random inputs (batch 1, 3, 64), real windows if given, and one encoded context (state
     batch 1) broadcast over 64 candidate action sequences."""
     rng = np.random.default_rng(1)
-    feed_sets = [_example_inputs(actp, bs, rng) for bs in (1, 3, 64)]
+    feed_sets = [example_inputs(actp, bs, rng) for bs in (1, 3, 64)]
     if windows is not None and len(windows):
         feed_sets.append(_feeds_from_windows(windows))
     errs: dict[str, float] = {}
@@ -475,7 +455,7 @@ def check_parity(
     """Max abs difference torch vs onnxruntime per graph over random (batch 1, 3, 64; T 1, 10,
     37 for the classifier) and real inputs."""
     rng = np.random.default_rng(1)
-    feed_sets = [_example_inputs(actp, bs, rng) for bs in (1, 3, 64)]
+    feed_sets = [example_inputs(actp, bs, rng) for bs in (1, 3, 64)]
     if windows is not None and len(windows):
         feed_sets.append(_feeds_from_windows(windows))
     errs: dict[str, float] = {}

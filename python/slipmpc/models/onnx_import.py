@@ -5,7 +5,7 @@ The shipped models travel as ONNX only; this rebuilds the :class:`ACTP` and
 :class:`SlipClassifier` they were exported from, so they can be re-exported in another form
 (the int8 graph of :mod:`slipmpc.models.quantize`) or fine-tuned without the original
 checkpoints. The import is checked: the rebuilt modules must reproduce the graphs' outputs to
-:data:`slipmpc.models.export.PARITY_TOL`, else :class:`ModelFileError`.
+:data:`slipmpc.models.parity.PARITY_TOL`, else :class:`ModelFileError`.
 """
 
 from __future__ import annotations
@@ -118,7 +118,7 @@ def import_models(
         ModelFileError: a file is missing or unreadable, a tensor is missing, or the rebuilt
             modules do not reproduce the graphs.
     """
-    from .export import PARITY_TOL, _example_inputs
+    from .parity import PARITY_TOL, example_inputs
 
     root = Path(models_dir)
     actp_path = root / mf.file_name("actp", variant)
@@ -142,7 +142,7 @@ def import_models(
     for residual in (False, True):
         candidate = ACTP(replace(base, residual=residual)).eval()
         _fill(candidate, actp_path, inits, lstms)
-        feeds = _example_inputs(candidate, 3, rng)
+        feeds = example_inputs(candidate, 3, rng)
         errors[residual] = _check(candidate, actp_path, "actp", feeds)
         if errors[residual] <= PARITY_TOL:
             actp = candidate
@@ -167,7 +167,7 @@ def import_models(
         )
     ).eval()
     _fill(clf, clf_path, inits, lstms)
-    tactile = _example_inputs(actp, 3, rng)["tactile_context"]
+    tactile = example_inputs(actp, 3, rng)["tactile_context"]
     err = _check(clf, clf_path, "slip_classifier", {"tactile": tactile})
     if err > PARITY_TOL:
         raise ModelFileError(

@@ -40,8 +40,9 @@ from slipmpc.result_files import check_distinct, check_output, to_json, write_js
 from .actp import ACTP
 from .classifier import SlipClassifier
 from .ensemble import RolloutSlipEnsemble, SlipEnsemble
-from .export import PARITY_TOL, _example_inputs, _export, _RolloutSlip, model_metadata
+from .export import _export, _RolloutSlip, model_metadata
 from .metrics import prf
+from .parity import PARITY_TOL, example_inputs
 from .windows import Windows
 
 
@@ -49,7 +50,7 @@ def _feeds(
     actp: ACTP, windows: Windows | None, rng: np.random.Generator
 ) -> list[dict[str, np.ndarray]]:
     """Rollout feeds (state batch N, actions [N, h, 6]) from random inputs and real windows."""
-    sets = [_example_inputs(actp, bs, rng) for bs in (1, 64)]
+    sets = [example_inputs(actp, bs, rng) for bs in (1, 64)]
     if windows is not None and len(windows):
         sets.append(
             {
