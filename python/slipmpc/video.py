@@ -121,7 +121,10 @@ def create_partial(path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC
     while True:
-        partial = path.with_name(f"{path.stem}.{secrets.token_hex(4)}.partial{path.suffix}")
+        name = f"{path.stem}.{secrets.token_hex(4)}.partial{path.suffix}"
+        if len(name.encode()) > 255:  # NAME_MAX: a target name near it still gets a partial
+            name = f".slipmpc-{secrets.token_hex(8)}.partial{path.suffix}"
+        partial = path.with_name(name)
         try:
             os.close(os.open(partial, flags, 0o666))
         except FileExistsError:
