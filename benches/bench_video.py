@@ -31,8 +31,7 @@ from typing import Any
 
 from slipmpc.control.baselines import SlipDetector
 from slipmpc.control.factory import ControllerSettings, make_controller
-from slipmpc.eval.runner import TrialSpec, run_trial
-from slipmpc.eval.videos import trial_title
+from slipmpc.eval.runner import TrialSpec, run_trial, trial_title
 from slipmpc.sim.env import SlipEnv
 from slipmpc.sim.render import RenderConfig
 from slipmpc.video import TrialRecorder, probe_video

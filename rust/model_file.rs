@@ -359,17 +359,27 @@ fn check_tensor(fields: Fields<'_>, finite: bool) -> Parsed<Option<TensorFault>>
             continue;
         }
         let mut values: Vec<Vec<u8>> = Vec::new();
-        match field.wire {
-            Wire::Fixed32(v) => values.push(v.to_le_bytes().to_vec()),
-            Wire::Fixed64(v) => values.push(v.to_le_bytes().to_vec()),
-            Wire::Varint(v) => values.push((v as u16).to_le_bytes().to_vec()),
-            Wire::Bytes(b) if field.number == TENSOR_INT32_DATA => {
+        // Each typed field has one scalar wire type (float_data fixed32, double_data fixed64,
+        // int32_data varint); another one would be read at the wrong width.
+        match (field.number, field.wire) {
+            (TENSOR_FLOAT_DATA, Wire::Fixed32(v)) => values.push(v.to_le_bytes().to_vec()),
+            (TENSOR_DOUBLE_DATA, Wire::Fixed64(v)) => values.push(v.to_le_bytes().to_vec()),
+            (TENSOR_INT32_DATA, Wire::Varint(v)) => {
+                values.push((v as u16).to_le_bytes().to_vec());
+            }
+            (_, Wire::Fixed32(_) | Wire::Fixed64(_) | Wire::Varint(_)) => {
+                return Err(Malformed {
+                    what: "a tensor value of the wrong wire type for its field",
+                    offset: field.value_at,
+                });
+            }
+            (TENSOR_INT32_DATA, Wire::Bytes(b)) => {
                 let mut packed = Fields::new(b, field.value_at);
                 while packed.pos < b.len() {
                     values.push((packed.varint()? as u16).to_le_bytes().to_vec());
                 }
             }
-            Wire::Bytes(b) => {
+            (_, Wire::Bytes(b)) => {
                 let size = if field.number == TENSOR_FLOAT_DATA {
                     4
                 } else {
@@ -1077,6 +1087,19 @@ mod tests {
             .map(|e| e.to_string())
             .unwrap_or_default();
         assert!(e.contains("in an external file"), "{e}");
+    }
+
+    #[test]
+    fn typed_tensor_values_of_the_wrong_wire_type_are_malformed_not_a_panic() {
+        // graph → initializer {data_type, value}: a double_data value as fixed32 (4 bytes
+        // read as 8) and a float_data value as a varint (2 bytes read as 4).
+        for bytes in [
+            vec![0x3a, 0x09, 0x2a, 0x07, 0x10, 0x0b, 0x55, 0, 0, 0, 0],
+            vec![0x3a, 0x06, 0x2a, 0x04, 0x10, 0x01, 0x20, 0x00],
+        ] {
+            let e = stamped("m", bytes.clone()).map(|_| ()).unwrap_err().to_string();
+            assert!(e.contains("wrong wire type"), "{bytes:?}: {e}");
+        }
     }
 
     #[test]
