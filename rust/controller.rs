@@ -49,8 +49,9 @@ pub struct StepResult {
     pub feasible: bool,
     /// Whether the optimiser ran (false: the reference was predicted slip-free).
     pub optimised: bool,
-    /// Whether a bent plan replaced the reference (false on the fast path and when no plan was
-    /// predicted safer than the reference by the margin).
+    /// Whether a bent plan replaced the reference (false on the fast path, when no plan was
+    /// predicted safer than the reference by the margin, and when the best plan found is the
+    /// projected reference itself).
     pub accepted: bool,
     /// Wall time of the step, ms.
     pub elapsed_ms: f64,
@@ -161,6 +162,9 @@ impl<M: ContextualSlipModel> TrajectoryController<M> {
                 ..self.reference_result(plan, start, spent)
             });
         }
+        // With no margin the search's best can be the projected reference itself: executed,
+        // but nothing was bent.
+        let bent = solution.plan != plan;
         checked(StepResult {
             command: first_twist(&solution.plan),
             plan: solution.plan,
@@ -170,7 +174,7 @@ impl<M: ContextualSlipModel> TrajectoryController<M> {
             evaluations: solution.evaluations + 1,
             feasible: solution.feasible,
             optimised: true,
-            accepted: true,
+            accepted: bent,
             elapsed_ms: elapsed_ms(start),
             inference_ms: spent.as_secs_f64() * 1e3,
         })
@@ -449,6 +453,25 @@ mod tests {
             assert_eq!(res.plan, reference(0.3), "{res:?}");
         }
         Ok(res.accepted)
+    }
+
+    #[test]
+    fn the_reference_found_best_at_no_margin_is_not_reported_as_a_bend() -> Result<()> {
+        // Every plan slips alike (the limit is below any speed): with no margin the search's
+        // best is the unbent reference, which is executed but not a bend.
+        let config = OptimiserConfig {
+            min_risk_reduction: 0.0,
+            gentle_bends: false,
+            ..OptimiserConfig::default()
+        };
+        let basis = GaussianBasis::default();
+        let (t, r) = (vec![-1.0_f32; 480], vec![0.0_f32; 60]);
+        let observed = [0.3, 0.0, 0.0, 0.0, 0.0, 0.0];
+        let mut ctl = TrajectoryController::new(ContextSpeedLimit { limit: 0.0 }, &basis, config)?;
+        let res = ctl.step(&t, &r, &reference(0.3), &observed)?;
+        assert!(res.optimised && !res.accepted, "{res:?}");
+        assert_eq!(res.plan, reference(0.3));
+        Ok(())
     }
 
     #[test]

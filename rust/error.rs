@@ -30,7 +30,9 @@ pub enum SlipMpcError {
         value: String,
     },
     /// An array's element type is not one the core computes in (the bindings raise this).
-    #[error("{what}: expected a float32 or float64 array, got {got}")]
+    #[error(
+        "{what}: expected numbers (a float32, float64 or integer array, or a sequence of numbers), got {got}"
+    )]
     DType {
         /// Which argument.
         what: String,

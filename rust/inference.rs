@@ -28,12 +28,26 @@ use crate::error::{Result, SlipMpcError, format_shape};
 use crate::model_file::ModelFile;
 use crate::optimiser::SlipEvaluator;
 
-static ENVIRONMENT: OnceLock<Environment> = OnceLock::new();
+/// The environment, and the library it was loaded from.
+static ENVIRONMENT: OnceLock<(Environment, PathBuf)> = OnceLock::new();
 
-/// Loads ONNX Runtime from `library` (once per process; later calls return the first
-/// environment whatever path they pass).
+/// Loads ONNX Runtime from `library`, once per process: a later call returns the same
+/// environment for the same library (the same file by another path too) and refuses another
+/// one, which the process cannot load beside it.
 pub fn load_runtime(library: &Path) -> Result<&'static Environment> {
-    if let Some(env) = ENVIRONMENT.get() {
+    if let Some((env, loaded)) = ENVIRONMENT.get() {
+        let same = std::fs::canonicalize(library)
+            .is_ok_and(|p| std::fs::canonicalize(loaded).is_ok_and(|l| l == p));
+        if !same {
+            return Err(SlipMpcError::Runtime {
+                reason: format!(
+                    "ONNX Runtime is already loaded from {} in this process, which cannot load \
+                     another library ({}); pass that one",
+                    loaded.display(),
+                    library.display()
+                ),
+            });
+        }
         return Ok(env);
     }
     if !library.is_file() {
@@ -55,7 +69,7 @@ pub fn load_runtime(library: &Path) -> Result<&'static Environment> {
         .with_name("slipmpc")
         .build()
         .map_err(|e| runtime_error("creating the ONNX Runtime environment", &e))?;
-    Ok(ENVIRONMENT.get_or_init(|| env))
+    Ok(&ENVIRONMENT.get_or_init(|| (env, library.to_path_buf())).0)
 }
 
 fn runtime_error(doing: &str, e: &ort::Error) -> SlipMpcError {
@@ -157,12 +171,17 @@ impl OnnxModel {
         let declared = file.get(crate::model_file::KIND_KEY);
         let Some(kind) = kinds.iter().copied().find(|k| Some(k.name()) == declared) else {
             let allowed: Vec<&str> = kinds.iter().map(|k| k.name()).collect();
+            let is = match declared {
+                Some(kind) => format!(
+                    "is a {kind:?} graph (metadata {})",
+                    crate::model_file::KIND_KEY
+                ),
+                None => format!("has no {} metadata", crate::model_file::KIND_KEY),
+            };
             return Err(SlipMpcError::Model {
                 path: path.display().to_string(),
                 reason: format!(
-                    "is a {declared:?} graph (metadata {}), expected one of {allowed:?}; is it \
-                     under another graph's file name?",
-                    crate::model_file::KIND_KEY
+                    "{is}, expected one of {allowed:?}; is it under another graph's file name?"
                 ),
             });
         };

@@ -358,43 +358,7 @@ fn check_tensor(fields: Fields<'_>, finite: bool) -> Parsed<Option<TensorFault>>
         if !relevant {
             continue;
         }
-        let mut values: Vec<Vec<u8>> = Vec::new();
-        // Each typed field has one scalar wire type (float_data fixed32, double_data fixed64,
-        // int32_data varint); another one would be read at the wrong width.
-        match (field.number, field.wire) {
-            (TENSOR_FLOAT_DATA, Wire::Fixed32(v)) => values.push(v.to_le_bytes().to_vec()),
-            (TENSOR_DOUBLE_DATA, Wire::Fixed64(v)) => values.push(v.to_le_bytes().to_vec()),
-            (TENSOR_INT32_DATA, Wire::Varint(v)) => {
-                values.push((v as u16).to_le_bytes().to_vec());
-            }
-            (_, Wire::Fixed32(_) | Wire::Fixed64(_) | Wire::Varint(_)) => {
-                return Err(Malformed {
-                    what: "a tensor value of the wrong wire type for its field",
-                    offset: field.value_at,
-                });
-            }
-            (TENSOR_INT32_DATA, Wire::Bytes(b)) => {
-                let mut packed = Fields::new(b, field.value_at);
-                while packed.pos < b.len() {
-                    values.push((packed.varint()? as u16).to_le_bytes().to_vec());
-                }
-            }
-            (_, Wire::Bytes(b)) => {
-                let size = if field.number == TENSOR_FLOAT_DATA {
-                    4
-                } else {
-                    8
-                };
-                if !b.len().is_multiple_of(size) {
-                    return Err(Malformed {
-                        what: "packed tensor data whose length is not a whole number of elements",
-                        offset: field.value_at,
-                    });
-                }
-                values.extend(b.chunks_exact(size).map(<[u8]>::to_vec));
-            }
-        }
-        for v in values {
+        for v in typed_values(&field)? {
             if let Some(value) = non_finite(data_type, &v) {
                 return Ok(fault(index, value));
             }
@@ -402,6 +366,48 @@ fn check_tensor(fields: Fields<'_>, finite: bool) -> Parsed<Option<TensorFault>>
         }
     }
     Ok(None)
+}
+
+/// The little-endian elements of one typed field of a tensor (`float_data` 4 bytes each,
+/// `double_data` 8, `int32_data` the 2 of an f16 or bf16 bit pattern), packed or not.
+fn typed_values(field: &Field<'_>) -> Parsed<Vec<Vec<u8>>> {
+    let mut values: Vec<Vec<u8>> = Vec::new();
+    // Each typed field has one scalar wire type (float_data fixed32, double_data fixed64,
+    // int32_data varint); another one would be read at the wrong width.
+    match (field.number, field.wire) {
+        (TENSOR_FLOAT_DATA, Wire::Fixed32(v)) => values.push(v.to_le_bytes().to_vec()),
+        (TENSOR_DOUBLE_DATA, Wire::Fixed64(v)) => values.push(v.to_le_bytes().to_vec()),
+        (TENSOR_INT32_DATA, Wire::Varint(v)) => {
+            values.push((v as u16).to_le_bytes().to_vec());
+        }
+        (_, Wire::Fixed32(_) | Wire::Fixed64(_) | Wire::Varint(_)) => {
+            return Err(Malformed {
+                what: "a tensor value of the wrong wire type for its field",
+                offset: field.value_at,
+            });
+        }
+        (TENSOR_INT32_DATA, Wire::Bytes(b)) => {
+            let mut packed = Fields::new(b, field.value_at);
+            while packed.pos < b.len() {
+                values.push((packed.varint()? as u16).to_le_bytes().to_vec());
+            }
+        }
+        (_, Wire::Bytes(b)) => {
+            let size = if field.number == TENSOR_FLOAT_DATA {
+                4
+            } else {
+                8
+            };
+            if !b.len().is_multiple_of(size) {
+                return Err(Malformed {
+                    what: "packed tensor data whose length is not a whole number of elements",
+                    offset: field.value_at,
+                });
+            }
+            values.extend(b.chunks_exact(size).map(<[u8]>::to_vec));
+        }
+    }
+    Ok(values)
 }
 
 /// The value as text if the little-endian element `b` of `data_type` is NaN or infinite.
@@ -1097,7 +1103,10 @@ mod tests {
             vec![0x3a, 0x09, 0x2a, 0x07, 0x10, 0x0b, 0x55, 0, 0, 0, 0],
             vec![0x3a, 0x06, 0x2a, 0x04, 0x10, 0x01, 0x20, 0x00],
         ] {
-            let e = stamped("m", bytes.clone()).map(|_| ()).unwrap_err().to_string();
+            let e = stamped("m", bytes.clone())
+                .err()
+                .map(|e| e.to_string())
+                .unwrap_or_default();
             assert!(e.contains("wrong wire type"), "{bytes:?}: {e}");
         }
     }

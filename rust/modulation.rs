@@ -16,6 +16,26 @@ use crate::error::{Result, SlipMpcError, ensure_finite, format_shape};
 use crate::spherical::{spherical_to_twist, twist_to_spherical};
 use crate::{Real, TWIST_DIM};
 
+/// Most values a batch of plans (or of their weights) may hold: 2²⁸, 1 GiB of f32. Beyond it
+/// a size error, not an allocation that aborts the process.
+pub const MAX_BATCH_VALUES: usize = 1 << 28;
+
+/// `count` items of `each` values, or an error naming `what` when they exceed
+/// [`MAX_BATCH_VALUES`].
+pub(crate) fn batch_values(what: &str, count: usize, each: usize) -> Result<usize> {
+    match count.checked_mul(each) {
+        Some(total) if total <= MAX_BATCH_VALUES => Ok(total),
+        _ => Err(SlipMpcError::parameter(
+            what,
+            format!(
+                "at most {MAX_BATCH_VALUES} values in all ({} of {each} values each)",
+                MAX_BATCH_VALUES / each.max(1)
+            ),
+            format!("{count} of {each} values"),
+        )),
+    }
+}
+
 /// (candidate, step) pairs modulated together in [`Modulator::modulate_batch_into`].
 const BLOCK: usize = 64;
 
@@ -349,7 +369,12 @@ pub fn modulate<T: Real>(reference: &[T], weights: &[T], basis: &GaussianBasis) 
             format!("{} values", weights.len()),
         ));
     }
-    let mut out = vec![T::ZERO; weights.len() / wl * modulator.trajectory_len()];
+    let plans = batch_values(
+        "weights (plans)",
+        weights.len() / wl,
+        modulator.trajectory_len(),
+    )?;
+    let mut out = vec![T::ZERO; plans];
     modulator.modulate_batch_into(weights, &mut out)?;
     // Finite weights can still push ρ + ζ or the angles' images past the type's range; the
     // optimiser's are bounded by its spreads, a caller's need not be.
@@ -387,6 +412,23 @@ mod tests {
 
     fn unwrap<V>(r: Result<V>) -> std::result::Result<V, TestCaseError> {
         r.map_err(|e| TestCaseError::fail(e.to_string()))
+    }
+
+    #[test]
+    fn a_batch_too_large_to_allocate_is_a_size_error() {
+        // 10 923 plans of 4096 steps (2²⁸ values hold 10 922) from 65 k weights.
+        let basis = GaussianBasis::new(1, 4096, 0.015).unwrap_or_default();
+        let reference = vec![0.0_f32; 4096 * 6];
+        let weights = vec![0.0_f32; 10_923 * 6];
+        let e = modulate(&reference, &weights, &basis)
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
+        assert!(
+            e.contains("at most 268435456 values in all (10922 of"),
+            "{e}"
+        );
+        assert!(modulate(&reference, &weights[..100 * 6], &basis).is_ok());
     }
 
     fn traj(c: usize) -> impl Strategy<Value = Vec<f64>> {

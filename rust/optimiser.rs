@@ -23,7 +23,7 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 use crate::TWIST_DIM;
 use crate::basis::GaussianBasis;
 use crate::error::{Result, SlipMpcError, ensure_finite};
-use crate::modulation::Modulator;
+use crate::modulation::{Modulator, batch_values};
 use crate::projection::AccelerationBounds;
 
 /// What the optimiser needs from a forward model: predicted slip per step for a batch of
@@ -459,6 +459,10 @@ impl Optimiser {
             config.upper.map(|v| v as f32),
         )?;
         let capacity = config.samples + config.elites;
+        // Each within its limit, samples, elites, horizon and basis could still ask for more
+        // than can be allocated together.
+        let plan_values = batch_values("samples + elites (plans)", capacity, c * TWIST_DIM)?;
+        let weight_values = batch_values("samples + elites (weights)", capacity, n * TWIST_DIM)?;
         let rng = Xoshiro256PlusPlus::seed_from_u64(config.seed);
         Ok(Self {
             modulator: Modulator::new(basis, &vec![0.0_f32; c * TWIST_DIM])?,
@@ -473,8 +477,8 @@ impl Optimiser {
             horizon: c,
             rng,
             previous: None,
-            weights: vec![0.0; capacity * n * TWIST_DIM],
-            plans: vec![0.0; capacity * c * TWIST_DIM],
+            weights: vec![0.0; weight_values],
+            plans: vec![0.0; plan_values],
             slip: vec![0.0; capacity * c],
             scores: Vec::with_capacity(capacity),
             order: Vec::with_capacity(capacity),
@@ -907,6 +911,23 @@ fn update_distribution(elites: &[Elite], momentum: f64, mean: &mut [f64], std: &
 mod tests {
     use super::*;
     use proptest::prelude::*;
+
+    #[test]
+    fn budgets_too_large_together_are_a_size_error() -> Result<()> {
+        // Each setting within its limit, together 2¹⁷ plans × 4096 steps × 6 values.
+        let basis = GaussianBasis::new(1_024, 4_096, 0.015)?;
+        let config = OptimiserConfig {
+            samples: MAX_SAMPLES,
+            elites: MAX_SAMPLES,
+            ..OptimiserConfig::default()
+        };
+        let e = Optimiser::new(&basis, config)
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
+        assert!(e.contains("samples + elites (plans)"), "{e}");
+        Ok(())
+    }
 
     /// Slip is predicted at step k when the speed of the plan at step k exceeds `limit`.
     /// The minimal-deviation feasible answer slows the plan to `limit` where the reference

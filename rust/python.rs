@@ -13,7 +13,7 @@ use numpy::{
 use pyo3::exceptions::{PyException, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::sync::PyOnceLock;
-use pyo3::types::{PyBool, PyBytes, PyDict, PyTuple, PyType};
+use pyo3::types::{PyBool, PyBytes, PyDict, PyInt, PyTuple, PyType};
 
 use std::path::PathBuf;
 use std::sync::{Mutex, MutexGuard, TryLockError};
@@ -151,12 +151,37 @@ enum FloatData {
     F64(Vec<f64>),
 }
 
+/// An integer array as float64 (what numpy computes with it), a float32 or float64 array in
+/// the other byte order as the same type in this one; any other array as it is (refused next).
+fn converted_array<'py>(
+    array: &Bound<'py, PyUntypedArray>,
+) -> PyResult<Bound<'py, PyUntypedArray>> {
+    let dtype = array.getattr("dtype")?;
+    let kind: String = dtype.getattr("kind")?.extract()?;
+    let itemsize: usize = dtype.getattr("itemsize")?.extract()?;
+    let target = match kind.as_str() {
+        "i" | "u" => array.py().import("numpy")?.getattr("float64")?,
+        "f" if matches!(itemsize, 4 | 8) => dtype.call_method1("newbyteorder", ("=",))?,
+        _ => return Ok(array.clone()),
+    };
+    Ok(array
+        .call_method1("astype", (target,))?
+        .cast_into::<PyUntypedArray>()?)
+}
+
 impl FloatInput {
     fn extract(what: &str, obj: &Bound<'_, PyAny>) -> PyResult<Self> {
         let py = obj.py();
         let weak = obj.cast::<PyUntypedArray>().is_err();
         let array = if let Ok(array) = obj.cast::<PyUntypedArray>() {
-            array.clone()
+            let dtype = array.dtype();
+            if dtype.is_equiv_to(&numpy::dtype::<f64>(py))
+                || dtype.is_equiv_to(&numpy::dtype::<f32>(py))
+            {
+                array.clone()
+            } else {
+                converted_array(array)?
+            }
         } else {
             // Sequences and scalars are read as float64 if they hold numbers: numpy alone
             // would also parse strings ("0.1") and take booleans as 0 and 1.
@@ -615,6 +640,13 @@ fn project_acceleration<'py>(
 fn number(name: &str, value: &Bound<'_, PyAny>) -> PyResult<f64> {
     match value.extract::<f64>() {
         Ok(v) if !is_bool(value) => Ok(v),
+        // An int beyond float64's range does not convert: it is a number, too large.
+        Err(_) if value.is_instance_of::<PyInt>() => Err(SlipMpcError::parameter(
+            name,
+            "must be a number within float64's range (±1.8e308)",
+            repr(value),
+        )
+        .into()),
         _ => Err(SlipMpcError::parameter(name, "must be a number", repr(value)).into()),
     }
 }
@@ -665,10 +697,17 @@ fn seed(name: &str, value: &Bound<'_, PyAny>) -> PyResult<u64> {
     integer(name, value, "must be an integer in [0, 2⁶⁴)")
 }
 
+/// `repr(value)` for a message, cut to its first 60 characters when longer (a 400-digit int).
 fn repr(value: &Bound<'_, PyAny>) -> String {
-    value
+    let text = value
         .repr()
-        .map_or_else(|_| type_name(value), |r| r.to_string())
+        .map_or_else(|_| type_name(value), |r| r.to_string());
+    let chars = text.chars().count();
+    if chars <= 80 {
+        return text;
+    }
+    let head: String = text.chars().take(60).collect();
+    format!("{head}… ({chars} characters)")
 }
 
 fn six(name: &str, value: &Bound<'_, PyAny>) -> PyResult<[f64; 6]> {
@@ -1026,6 +1065,14 @@ impl PyControllerCore {
             )
             .into());
         }
+        if fused.is_some() && mode != "split" {
+            return Err(SlipMpcError::parameter(
+                "fused",
+                "only for mode \"split\" (whose fast path it checks in one call)",
+                format!("mode {mode:?}"),
+            )
+            .into());
+        }
         let inner = py.detach(move || -> Result<AnyController, SlipMpcError> {
             let env = load_runtime(&runtime_library)?;
             match mode.as_str() {
@@ -1194,13 +1241,16 @@ impl PyStepResult {
     }
     fn __repr__(&self) -> String {
         let r = &self.inner;
+        // Python's spelling: True/False, and the command to 4 decimals as rov is.
+        let truth = |b: bool| if b { "True" } else { "False" };
+        let command: Vec<String> = r.command.iter().map(|v| format!("{v:.4}")).collect();
         format!(
-            "StepResult(command={:?}, feasible={}, optimised={}, accepted={}, rov={:.4}, \
+            "StepResult(command=[{}], feasible={}, optimised={}, accepted={}, rov={:.4}, \
              iterations={}, evaluations={}, elapsed_ms={:.3}, inference_ms={:.3})",
-            r.command,
-            r.feasible,
-            r.optimised,
-            r.accepted,
+            command.join(", "),
+            truth(r.feasible),
+            truth(r.optimised),
+            truth(r.accepted),
             r.rov,
             r.iterations,
             r.evaluations,

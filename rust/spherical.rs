@@ -4,7 +4,8 @@
 //! `[ρ_v, θ_v, φ_v, ρ_w, θ_w, φ_w]`: for each 3-vector `(x, y, z)`,
 //!
 //! * `ρ = ‖(x, y, z)‖` (speed, m/s or rad/s),
-//! * `θ = atan2(y, x)` ∈ (−π, π] (azimuth, rad),
+//! * `θ = atan2(y, x)` ∈ [−π, π] (azimuth, rad; −π only for `y = −0.0`, `x < 0` or `x = −0.0`,
+//!   as IEEE's atan2 gives for signed zeros),
 //! * `φ = arccos(z / ρ)` ∈ [0, π] (inclination from +z, rad).
 //!
 //! `φ` is computed as `atan2(√(x² + y²), z)`, which equals `arccos(z / ρ)` but stays accurate

@@ -344,7 +344,7 @@ def test_config_round_trip_and_bad_config(models: Path):
         ({"threshold": np.True_}, r"threshold: must be a number, got np.True_"),
         ({"threshold": "0.5"}, r"threshold: must be a number, got '0.5'"),
         ({"warm_start": "yes"}, r"warm_start: must be True or False, got 'yes'"),
-        ({"lower": ["-0.1"] * 6}, r"lower: expected a float32 or float64 array, got a list"),
+        ({"lower": ["-0.1"] * 6}, r"lower: expected numbers \(.*\), got a list"),
     ],
 )
 def test_config_values_of_the_wrong_kind_or_size(models: Path, config: dict, message: str):
@@ -369,8 +369,8 @@ def test_bad_step_inputs(models: Path):
     bad[2, 5] = np.nan
     with pytest.raises(NonFiniteError, match=r"tactile_context: .*NaN at flat index 101"):
         ctl.step(bad, robot, reference, observed)
-    with pytest.raises(slipmpc.DTypeError, match="int64"):
-        ctl.step(tactile, robot.astype(np.int64), reference, observed)
+    with pytest.raises(slipmpc.DTypeError, match="got float16"):
+        ctl.step(tactile, robot.astype(np.float16), reference, observed)
     # float64 inputs are accepted (converted to the models' float32)...
     r = ctl.step(tactile.astype(np.float64), robot, reference.astype(np.float64), observed)
     assert r.command.dtype == np.float32

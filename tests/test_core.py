@@ -124,6 +124,19 @@ def test_precision_follows_dtype() -> None:
     )
 
 
+def test_integer_and_byte_swapped_arrays_are_read_as_their_values() -> None:
+    # As lists of the same values are: integers as float64, the other byte order as this one.
+    x = np.arange(12).reshape(2, 6)
+    want = slipmpc.twist_to_spherical(x.tolist())
+    for a in (x, x.astype(np.uint8), x.astype(np.float64).astype(">f8")):
+        got = slipmpc.twist_to_spherical(a)
+        assert got.dtype == np.float64
+        np.testing.assert_array_equal(got, want)
+    swapped32 = slipmpc.twist_to_spherical(x.astype(">f4"))
+    assert swapped32.dtype == np.float32
+    np.testing.assert_array_equal(swapped32, slipmpc.twist_to_spherical(x.astype(np.float32)))
+
+
 def test_memory_layout_does_not_change_results() -> None:
     # Fortran-ordered arrays (a transpose of a C array is one) were read in memory order.
     rng = np.random.default_rng(2)
@@ -326,14 +339,14 @@ W = np.zeros((3, 6))
         (lambda: slipmpc.twist_to_spherical(np.zeros(())), ShapeError, r"got \[\]"),
         (lambda: slipmpc.spherical_to_twist(np.zeros((2, 7))), ShapeError, r"s: expected"),
         (
-            lambda: slipmpc.twist_to_spherical(np.zeros((2, 6), dtype=np.int64)),
+            lambda: slipmpc.twist_to_spherical(np.zeros((2, 6), dtype=bool)),
             DTypeError,
-            r"x: expected a float32 or float64 array, got int64",
+            r"x: expected numbers \(a float32, float64 or integer array, .*\), got bool$",
         ),
         (
             lambda: slipmpc.twist_to_spherical(np.zeros((2, 6), dtype=np.complex128)),
             DTypeError,
-            "float32 or float64",
+            "float32, float64 or integer array",
         ),
         (lambda: slipmpc.twist_to_spherical("abc"), DTypeError, "str"),
         (
@@ -358,7 +371,7 @@ W = np.zeros((3, 6))
         ),
         (lambda: slipmpc.modulate(R, np.zeros((2, 2, 3, 6)), B), ShapeError, "weights"),
         (lambda: slipmpc.modulate(R, np.full((3, 6), np.nan), B), NonFiniteError, "weights"),
-        (lambda: slipmpc.modulate(R, W.astype(np.int32), B), DTypeError, "weights"),
+        (lambda: slipmpc.modulate(R, W.astype(np.float16), B), DTypeError, "weights"),
         (lambda: slipmpc.modulate(R, W, "basis"), TypeError, "GaussianBasis"),
         (
             lambda: slipmpc.project_acceleration(np.zeros(6), np.zeros(6), -1, 1),

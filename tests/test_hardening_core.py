@@ -504,3 +504,50 @@ def test_a_controller_shared_between_threads_says_so() -> None:
         w.join()
     assert len(outs) == 2
     assert np.array_equal(outs[0], outs[1])
+
+
+# -- a second review of the core, through the public API ------------------------------------
+
+
+def test_a_tensor_value_of_the_wrong_wire_type_is_a_model_error_not_a_panic() -> None:
+    # graph → initializer {DOUBLE, double_data as fixed32}: read at 8 bytes, the checker panicked.
+    with pytest.raises(ModelFileError, match="wrong wire type"):
+        slipmpc._core.stamped_model(bytes.fromhex("3a092a07100b5500000000"))
+
+
+def test_a_second_runtime_library_is_refused_not_ignored(tmp_path: Path) -> None:
+    from slipmpc.control.runtime_library import onnxruntime_library
+
+    ProactiveController.from_pretrained()  # loads the installed library
+    lib = onnxruntime_library()
+    encode, rollout = (str(SHIPPED / f) for f in ("actp_encode.onnx", "actp_rollout_slip.onnx"))
+    other = tmp_path / lib.name
+    shutil.copy(lib, other)
+    with pytest.raises(slipmpc.OnnxRuntimeError, match=r"already loaded from .* pass that one"):
+        slipmpc._core.ControllerCore(str(other), "split", encode, rollout)
+    link = tmp_path / "link.so"
+    link.symlink_to(lib)  # the same file by another name is the same library
+    slipmpc._core.ControllerCore(str(link), "split", encode, rollout)
+
+
+def test_a_fused_graph_outside_split_mode_is_refused() -> None:
+    from slipmpc.control.runtime_library import onnxruntime_library
+
+    actp, clf = (str(SHIPPED / f) for f in ("actp.onnx", "slip_classifier.onnx"))
+    with pytest.raises(ParameterError, match=r'fused: only for mode "split"'):
+        slipmpc._core.ControllerCore(
+            str(onnxruntime_library()), "contract", actp, clf, fused=str(SHIPPED / "actp_slip.onnx")
+        )
+
+
+def test_messages_name_a_huge_int_as_a_number_out_of_range_and_cut_it_short() -> None:
+    with pytest.raises(ParameterError, match=r"within float64's range .*… \(401 characters\)$"):
+        slipmpc.OptimiserConfig(shrink=10**400)
+
+
+def test_step_result_repr_is_python_spelt(controllers: dict[str, ProactiveController]) -> None:
+    ctl = controllers["fp32"]
+    r = ctl.step(*ZEROS, np.zeros((10, 6)), np.zeros(6))
+    text = repr(r)
+    assert f"feasible={r.feasible}, optimised={r.optimised}, accepted={r.accepted}" in text, text
+    assert "command=[0.0000, 0.0000" in text, text

@@ -135,7 +135,8 @@ class GaussianBasis:
 def twist_to_spherical(x: _ArrayLike) -> _FloatArray:
     """Twists [..., 6] (m/s, rad/s) → spherical [..., 6] (ρ_v, θ_v, φ_v, ρ_w, θ_w, φ_w).
 
-    θ = atan2(y, x) ∈ (−π, π], φ = arccos(z/ρ) ∈ [0, π]; a zero vector maps to (0, 0, 0).
+    θ = atan2(y, x) ∈ [−π, π] (−π only where y is −0.0, as IEEE's atan2 gives), φ =
+    arccos(z/ρ) ∈ [0, π]; a zero vector maps to (0, 0, 0).
     The output is finite: a row whose norm overflows the precision (float32 components near
     3.4e38) is a ParameterError naming the row.
     """
@@ -185,9 +186,9 @@ class StepResult:
         more than a bound), was predicted slip-free and is the plan."""
     @property
     def accepted(self) -> bool:
-        """True when a bent plan replaced the reference: the optimiser ran and found a plan
-        predicted safer than the reference by ``min_risk_reduction``; otherwise the plan is
-        the projected reference."""
+        """True when a bent plan replaced the reference: the optimiser ran and found a plan,
+        other than the projected reference, predicted safer than the reference by
+        ``min_risk_reduction``; otherwise the plan is the projected reference."""
     @property
     def elapsed_ms(self) -> float: ...
     @property
