@@ -234,3 +234,26 @@ def test_the_docs_policy_loop_example_runs() -> None:
     assert len(lines) == 2
     assert "reference:" in lines[0]
     assert "proactive:" in lines[1]
+
+
+def test_a_failed_reset_ends_the_episode_it_would_have_replaced() -> None:
+    env = CarryEnv()
+    env.reset(seed=0)
+    env.step(np.zeros(6, np.float32))
+    for bad, says in (
+        ({"goal": [10.0, 0.0, 0.0]}, "beyond the arm's reach"),
+        ({"motion": "TM-9"}, "TM-9"),
+        ({"object": "nope"}, "unknown object 'nope'"),
+    ):
+        with pytest.raises(ValueError, match=says):
+            env.reset(seed=1, options=bad)
+        with pytest.raises(gym.error.ResetNeeded):  # not a step of the old episode
+            env.step(np.zeros(6, np.float32))
+    env.reset(seed=1)
+    env.step(np.zeros(6, np.float32))
+
+
+def test_bytes_and_dicts_are_not_lists_of_names() -> None:
+    for value in (b"Domino", {"Domino": 1}):
+        with pytest.raises(TypeError, match="objects must be a name or a list of names"):
+            CarryEnv(objects=value)

@@ -51,6 +51,11 @@ def test_a_mujoco_run_writes_its_result(tmp_path: Path, capsys: pytest.CaptureFi
             ["--backend", "franky-sim", "--tactile-replay", "x.h5", "--paced"],
             "--paced is for the mujoco backend",
         ),
+        (["--controller", "open-loop", "--precision", "fp32"], "--precision choose the learned"),
+        (  # before a franky-sim server is started for it
+            ["--backend", "franky-sim", "--tactile-replay", "x.h5", "--controller", "grip-force"],
+            "the grip-force controller needs the 'mhz2' gripper",
+        ),
     ],
 )
 def test_bad_arguments_are_one_clear_line(

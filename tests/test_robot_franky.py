@@ -65,7 +65,7 @@ def _backend(server: fsim.FrankySimServer, recording: Path, **kw: object) -> obj
     from slipmpc.robot.franky_backend import FrankyBackend, FrankyConfig
     from slipmpc.robot.tactile import ReplayTactile
 
-    cfg = FrankyConfig(start_position=SPEC.start, **kw)  # type: ignore[arg-type]
+    cfg = FrankyConfig(**{"start_position": SPEC.start, **kw})  # type: ignore[arg-type]
     assert server.host is not None
     return FrankyBackend(server.host, ReplayTactile(recording), cfg)
 
@@ -265,3 +265,67 @@ def test_connection_errors_and_a_taken_address_are_clear(server: fsim.FrankySimS
     with pytest.raises(fsim.FrankySimError, match="exited with status"):
         second.start()
     assert second.proc is None
+
+
+def _running(pid: int) -> bool:
+    """The process exists and is not a zombie (a container's init may not reap it)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except FileNotFoundError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
+
+
+def test_a_server_dies_with_an_owner_that_is_killed_before_it_can_stop_it() -> None:
+    import subprocess
+    import sys
+
+    owner = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            "import os, signal\n"
+            "from slipmpc.robot.franky_sim import FrankySimServer\n"
+            "s = FrankySimServer(start_timeout=90.0)\n"
+            "s.start()\n"
+            "print(s.pid, flush=True)\n"
+            "os.kill(os.getpid(), signal.SIGKILL)\n",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert owner.returncode == -signal.SIGKILL, owner.stderr
+    pid = int(owner.stdout.split()[0])
+    end = time.monotonic() + 10.0
+    while _running(pid) and time.monotonic() < end:
+        time.sleep(0.1)
+    assert not _running(pid), f"franky-sim {pid} outlived its killed owner"
+
+
+def test_an_arm_that_does_not_answer_is_a_run_time_error_not_a_bad_argument(
+    recording: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from slipmpc.cli import main
+
+    free = fsim.free_loopback(first=210)
+    argv = ["robot", "--backend", "franky", "--host", free, "--tactile-replay", str(recording)]
+    assert main([*argv, "--controller", "open-loop"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith(f"slipmpc robot: error: cannot connect to a Franka at '{free}'")
+    assert "nothing answers on port 1337" in err[-1]
+
+
+def test_a_start_position_the_move_does_not_reach_is_refused_before_the_trial(
+    server: fsim.FrankySimServer, recording: Path
+) -> None:
+    from slipmpc.robot import LoopConfig
+    from slipmpc.robot.franky_backend import FrankyError
+
+    backend = _backend(server, recording, start_position=(0.0, 0.0, 0.9))  # above the base
+    loop = RobotLoop(backend, LoopConfig(handle_signals=False))  # type: ignore[arg-type]
+    try:
+        with pytest.raises(FrankyError, match=r"the arm stopped [\d.]+ mm from the start position"):
+            loop.run(OpenLoopController(), _task())
+    finally:
+        backend.close()  # type: ignore[attr-defined]

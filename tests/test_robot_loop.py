@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 import slipmpc
+from slipmpc.contract import Observation
 from slipmpc.control.baselines import OpenLoopController
 from slipmpc.control.factory import make_controller
 from slipmpc.control.interface import Action, History
@@ -281,6 +282,52 @@ def test_sigint_stops_the_run_and_is_deferred_during_the_ramp(env: SlipEnv) -> N
     assert res.steps == 12
     assert res.stop.deferred_signals == ["SIGINT"]
     _check_ramp(res)
+
+
+def test_a_stop_between_a_command_and_its_observation_leaves_whole_steps(env: SlipEnv) -> None:
+    spec = TrialSpec("Domino", "TM-1", "trapezoid")
+
+    commands: list[int] = []
+
+    class InterruptedRead(MujocoBackend):
+        def send(
+            self, twist: np.ndarray, force: float | None, stopping: bool = False
+        ) -> np.ndarray:
+            if not stopping:
+                commands.append(0)
+            return super().send(twist, force, stopping)
+
+        def read(self) -> Observation:
+            if len(commands) == 10:  # step 10's command went out, its reading never came
+                commands.append(0)
+                raise KeyboardInterrupt
+            return super().read()
+
+    res = RobotLoop(InterruptedRead(spec, env)).run(OpenLoopController(), trial_task(spec))
+    assert res.stop.reason == "interrupted"
+    lengths = {k: len(v) for k, v in res.series.items() if k in res.JSON_SERIES}
+    assert set(lengths.values()) == {res.steps} == {9}, lengths
+
+
+def test_an_ignored_sigint_stays_ignored_during_the_stop(env: SlipEnv) -> None:
+    spec = TrialSpec("Domino", "TM-1", "trapezoid", **SHORT)  # type: ignore[arg-type]
+
+    class Signalling(MujocoBackend):
+        def send(
+            self, twist: np.ndarray, force: float | None, stopping: bool = False
+        ) -> np.ndarray:
+            if stopping:
+                os.kill(os.getpid(), signal.SIGINT)  # as under nohup: ignored
+            return super().send(twist, force, stopping)
+
+    before = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        res = RobotLoop(Signalling(spec, env)).run(OpenLoopController(), trial_task(spec))
+        assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, before)
+    assert res.stop.reason == "completed"
+    assert res.stop.deferred_signals == []
 
 
 def test_a_step_over_its_budget_is_not_sent(env: SlipEnv) -> None:

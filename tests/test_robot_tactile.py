@@ -73,6 +73,17 @@ def test_replay_errors_say_what_is_there(recording: Path, tmp_path: Path) -> Non
         ReplayTactile(tmp_path / "junk.h5")
     with pytest.raises(ValueError, match="'hold' or 'stop'"):
         ReplayTactile(recording, 0, at_end="loop")
+    import shutil
+
+    import h5py
+
+    for version, says in (([2, 3], r"\[2, 3\], not a format number"), ("two", "'two', not a")):
+        odd = tmp_path / "odd.h5"
+        shutil.copy(recording, odd)
+        with h5py.File(odd, "r+") as f:
+            f.attrs["format_version"] = version
+        with pytest.raises(DatasetError, match=f"format_version attribute is .*{says}"):
+            ReplayTactile(odd)
 
 
 # ------------------------------------------------------------------ uSkin mapping

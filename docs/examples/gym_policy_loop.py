@@ -79,7 +79,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--episodes", type=int, default=2)
     ap.add_argument("--object", default="Domino")
-    ap.add_argument("--video", type=Path, default=None, help="render the last episode here")
+    ap.add_argument(
+        "--video",
+        type=Path,
+        default=None,
+        help="render each policy's last episode: RUN_reference.mp4 and RUN_proactive.mp4",
+    )
     args = ap.parse_args()
     env = gym.make("slipmpc/CarryTest-v0", render_mode="rgb_array" if args.video else None)
     rng = np.random.default_rng(0)

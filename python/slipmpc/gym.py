@@ -268,7 +268,8 @@ class CarryEnv(gym.Env[dict[str, Any], NDArray[Any]]):
             raise ValueError(f"gripper must be 'franka' or 'mhz2', got {gripper!r}")
         self.render_mode = render_mode
         for key, value in (("objects", objects), ("motions", motions), ("profiles", profiles)):
-            if not isinstance(value, str | Iterable):
+            # bytes iterate as integers and a dict as its keys: neither is a list of names.
+            if not isinstance(value, str | Iterable) or isinstance(value, bytes | Mapping):
                 raise TypeError(
                     f"{key} must be a name or a list of names, got {type(value).__name__} {value!r}"
                 )
@@ -345,6 +346,7 @@ class CarryEnv(gym.Env[dict[str, Any], NDArray[Any]]):
     ) -> tuple[dict[str, NDArray[np.float32]], dict[str, Any]]:
         """Grasp a packet at the start pose; returns the first observation and ``info``."""
         super().reset(seed=seed)
+        self._over = True  # until this reset succeeds: a failed one leaves no episode to step
         if options is not None and not isinstance(options, Mapping):
             raise TypeError(
                 f"options must be a dict with keys from {list(RESET_OPTIONS)} or None, got "

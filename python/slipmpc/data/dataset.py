@@ -246,15 +246,19 @@ def iter_trials(path: str | Path, objects: Sequence[str] | None = None) -> Itera
             yield read_group(name, g)
 
 
-def _check_layout(path: str | Path, f: Any) -> None:
-    """DatasetError unless ``f`` is a data set file of this format with all its trials."""
-    names = [k for k in f if k.startswith(TRIAL_PREFIX)]
+def check_format_version(path: str | Path, f: Any) -> None:
+    """DatasetError when the open file ``f`` says it is in another format than this slipmpc's
+    (a file without the attribute is taken as this format)."""
     version = _attr(f.attrs.get("format_version"))
-    if not names:
+    if version is None:
+        return
+    if not isinstance(version, int) or isinstance(version, bool):
+        shown = repr(version.tolist() if isinstance(version, np.ndarray) else version)[:60]
         raise DatasetError(
-            f"{str(path)!r} holds no trial groups ({TRIAL_PREFIX}*): not a slipmpc data set"
+            f"{str(path)!r}: its format_version attribute is {shown}, not a format number; "
+            "not a slipmpc data set"
         )
-    if version is not None and version != FORMAT_VERSION:
+    if version != FORMAT_VERSION:
         why = (
             ": it was collected in the earlier simulated world (rigid pads, no slide label), "
             "whose trials the current world does not reproduce; collect it again"
@@ -265,6 +269,16 @@ def _check_layout(path: str | Path, f: Any) -> None:
             f"{str(path)!r} is in data set format {version}; this slipmpc reads format "
             f"{FORMAT_VERSION}{why}"
         )
+
+
+def _check_layout(path: str | Path, f: Any) -> None:
+    """DatasetError unless ``f`` is a data set file of this format with all its trials."""
+    names = [k for k in f if k.startswith(TRIAL_PREFIX)]
+    if not names:
+        raise DatasetError(
+            f"{str(path)!r} holds no trial groups ({TRIAL_PREFIX}*): not a slipmpc data set"
+        )
+    check_format_version(path, f)
     expected = _attr(f.attrs.get("n_trials"))
     if expected is not None and int(expected) != len(names):
         raise DatasetError(

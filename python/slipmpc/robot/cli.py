@@ -179,10 +179,17 @@ def run_command(args: argparse.Namespace) -> int:
     if args.backend != "franky" and args.host:
         raise ValueError(f"--host is for --backend franky, not {args.backend}")
     _refuse_options_of_other_backends(args)
-    if name == "open-loop" and (args.models_dir is not None or args.variant != DEFAULT_VARIANT):
+    if name == "open-loop" and (
+        args.models_dir is not None or args.variant != DEFAULT_VARIANT or args.precision
+    ):
         raise ValueError(
-            "--models-dir and --variant choose the learned models, which open-loop does not use "
-            "(nor its slip monitor); drop them or pick a controller that uses models"
+            "--models-dir, --variant and --precision choose the learned models, which open-loop "
+            "does not use (nor its slip monitor); drop them or pick a controller that uses models"
+        )
+    if args.backend != "mujoco" and name.startswith("grip-force"):  # before a server starts
+        raise ValueError(
+            f"the {name} controller needs the 'mhz2' gripper, which the {args.backend} backend "
+            "does not drive (it drives the Franka Hand); pick a trajectory controller"
         )
     tactile = None
     if args.backend != "mujoco":  # the replay file, checked before the models load
@@ -225,6 +232,9 @@ def run_command(args: argparse.Namespace) -> int:
             start_position=None if args.no_move_to_start else spec.start,
             ignore_realtime=not args.require_realtime,
         )
+        from .franky_backend import FrankyError
+        from .franky_sim import FrankySimError
+
         server = FrankySimServer() if args.backend == "franky-sim" else None
         try:
             host = server.start() if server is not None else str(args.host)
@@ -234,6 +244,11 @@ def run_command(args: argparse.Namespace) -> int:
                 res = RobotLoop(backend, monitor=monitor).run(controller, task)
             finally:
                 backend.close()
+        except (FrankyError, FrankySimError) as exc:
+            # The arm, its connection or the server failed before the trial (a connect, the
+            # move to the start): a run-time error, not a bad argument; no trial to report.
+            print(f"slipmpc robot: error: {exc}", file=sys.stderr)
+            return EXIT["error"]
         finally:
             if server is not None:
                 server.stop()

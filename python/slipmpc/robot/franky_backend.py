@@ -47,6 +47,7 @@ in real time, so controllers that need them (``grip-force``) are refused unless 
 from __future__ import annotations
 
 import math
+import socket
 import threading
 import time
 from dataclasses import dataclass, field
@@ -70,6 +71,12 @@ from .loop import StopBounds, Task
 from .tactile import TactileSource
 
 TWIST_ESTIMATES: tuple[str, ...] = ("kalman", "jacobian")
+COMMAND_PORT = 1337
+"""libfranka's command port on the arm (franky-sim's too)."""
+CONNECT_TIMEOUT = 3.0
+"""s to wait for the arm to answer on :data:`COMMAND_PORT` before connecting."""
+START_TOLERANCE = 0.005
+"""m: how far from the start position the move there may end (else :class:`FrankyError`)."""
 
 
 class FrankyError(OSError):
@@ -290,6 +297,17 @@ class FrankyBackend:
             return
         fr = self._franky
         rt = fr.RealtimeConfig.Ignore if self.config.ignore_realtime else fr.RealtimeConfig.Enforce
+        # libfranka's own connect to an address where nothing answers waits ~60 s in C++,
+        # deaf to Ctrl-C: ask first, briefly.
+        try:
+            with socket.create_connection((self.host, COMMAND_PORT), timeout=CONNECT_TIMEOUT):
+                pass
+        except OSError as exc:
+            raise FrankyError(
+                f"cannot connect to a Franka at {self.host!r}: nothing answers on port "
+                f"{COMMAND_PORT} within {CONNECT_TIMEOUT:.0f} s ({exc.strerror or exc}); is the "
+                "arm's FCI, or franky-sim, running at that address?"
+            ) from None
         try:
             self.robot = fr.Robot(
                 self.host,
@@ -337,12 +355,21 @@ class FrankyBackend:
         motion = fr.CartesianMotion(
             target, fr.ReferenceType.Absolute, relative_dynamics_factor=self.config.start_dynamics
         )
+        where = np.round(position, 3).tolist()
         try:
             self.robot.move(motion)
+            reached = np.asarray(self.robot.current_pose.end_effector_pose.translation)
         except Exception as exc:
+            raise FrankyError(f"the move to the start position {where} m failed: {exc}") from exc
+        # A move can end without an error short of its target (a singular pose on the way):
+        # the task must not begin from somewhere else.
+        off = float(np.linalg.norm(reached - position))
+        if off > START_TOLERANCE:
             raise FrankyError(
-                f"the move to the start position {np.round(position, 3).tolist()} m failed: {exc}"
-            ) from exc
+                f"the arm stopped {off * 1e3:.1f} mm from the start position {where} m, at "
+                f"{np.round(reached, 3).tolist()} (at most {START_TOLERANCE * 1e3:.0f} mm is "
+                "allowed); give a start the arm can reach on a straight line from its pose"
+            )
 
     def close(self) -> None:
         """Stop the latency thread, close the tactile stream, drop the connection."""
@@ -594,4 +621,11 @@ class FrankyBackend:
         }
 
 
-__all__ = ["TWIST_ESTIMATES", "ForceGripper", "FrankyBackend", "FrankyConfig", "FrankyError"]
+__all__ = [
+    "START_TOLERANCE",
+    "TWIST_ESTIMATES",
+    "ForceGripper",
+    "FrankyBackend",
+    "FrankyConfig",
+    "FrankyError",
+]

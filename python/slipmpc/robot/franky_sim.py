@@ -4,7 +4,8 @@
 gripper on ``:1338``) until SIGINT. :class:`FrankySimServer` starts it on a free loopback
 address (127.0.0.1, 127.0.0.2, … — several runs on one machine do not collide), waits for its
 "Connect to the server" line, and on exit stops it: SIGINT, then SIGTERM, then SIGKILL to its
-whole process group, each after a timeout, so no server outlives its owner. The server has no
+whole process group, each after a timeout; and the kernel kills it if its owner dies without
+stopping it (killed, crashed), so no server outlives its owner. The server has no
 tactile sensor and holds no object: a run against it takes tactile frames from elsewhere
 (a replayed trial).
 """
@@ -27,6 +28,20 @@ from types import TracebackType
 PORTS = (1337, 1338)
 """The robot's and the gripper's TCP ports (libfranka's)."""
 READY = "Connect to the server using"
+
+
+# Runs the server with the kernel's parent-death signal set (Linux prctl PR_SET_PDEATHSIG,
+# kept across exec): a server whose owner is killed (SIGKILL, a crash, the OOM killer) before
+# it can stop it is killed too, instead of holding a core and the ports for good. argv: the
+# owner's pid (gone already: exit), then the command.
+_DIES_WITH_PARENT = (
+    sys.executable,
+    "-c",
+    "import ctypes, os, signal, sys\n"
+    "ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL, 0, 0, 0)\n"
+    "if os.getppid() != int(sys.argv[1]): sys.exit(1)\n"
+    "os.execv(sys.argv[2], sys.argv[2:])",
+)
 
 
 class FrankySimError(OSError):
@@ -82,6 +97,9 @@ class FrankySimServer:
 
     Attributes:
         host: where it serves; pid: its process id; output: its last lines.
+
+    The kernel ties the server to the thread that started it: start it from one that outlives
+    its use (the main thread, as the command line does).
     """
 
     def __init__(
@@ -139,7 +157,7 @@ class FrankySimServer:
         self._ready.clear()
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}
         self.proc = subprocess.Popen(
-            [exe, "-s", self.simulator, "--hostname", host],
+            [*_DIES_WITH_PARENT, str(os.getpid()), exe, "-s", self.simulator, "--hostname", host],
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL,

@@ -37,6 +37,7 @@ is the last resort. :meth:`RobotLoop.run` returns a :class:`LoopResult` in every
 
 from __future__ import annotations
 
+import contextlib
 import math
 import signal
 import threading
@@ -570,7 +571,9 @@ def _signals(enabled: bool, defer: bool) -> Iterator[list[str]]:
     try:
         if defer:
             for sig in (signal.SIGINT, signal.SIGTERM):
-                previous[sig] = signal.signal(sig, record)
+                # One the process ignores (under nohup, a script's background job) stays ignored.
+                if signal.getsignal(sig) != signal.SIG_IGN:
+                    previous[sig] = signal.signal(sig, record)
         elif signal.getsignal(signal.SIGTERM) == signal.SIG_DFL:
             previous[signal.SIGTERM] = signal.signal(signal.SIGTERM, terminate)
         yield pending
@@ -608,6 +611,8 @@ class RobotLoop:
         Raises:
             ValueError: the controller needs a gripper the backend does not drive (nothing has
                 moved then), or the backend's ``start`` failed (its own error).
+            KeyboardInterrupt: a signal during the backend's ``start`` (the connect, the move
+                to the start position), after :meth:`Backend.halt`; no trial ran.
         """
         b = self.backend
         if controller.gripper not in b.grippers:
@@ -619,7 +624,12 @@ class RobotLoop:
         force = controller.start_force(task.grip_force)
         dt = task.dt
         timeout = self.config.step_timeout or (2.0 * dt if b.paced else math.inf)
-        obs = b.start(task, controller.gripper, force, bounds)
+        try:
+            obs = b.start(task, controller.gripper, force, bounds)
+        except KeyboardInterrupt:  # Ctrl-C or SIGTERM during the connect or the move to start
+            with contextlib.suppress(Exception):
+                b.halt()  # preempt the move there: the arm's own controller stops it
+            raise
         controller.reset(task.trial_info(force))
         hist = History(task.reference, [obs], dt=dt)
         reference = task.reference
@@ -705,6 +715,11 @@ class RobotLoop:
             reason = _reason(exc)
             message = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
         stop = self._safe_stop(sent, bounds, pacer, reason, message)
+        # A stop between a step's command and its observation leaves that command without
+        # one: the series end at the last whole step.
+        whole = len(rows["time"])
+        for values in rows.values():
+            del values[whole:]
         series = _arrays(rows)
         timing = TimingStats.from_series(
             dt,

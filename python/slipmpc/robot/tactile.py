@@ -155,7 +155,7 @@ def _find_trial(path: Path, trial: str | int) -> TrialData:
 
     # imported here, not at the top: slipmpc.data's __init__ brings in the collector and with
     # it MuJoCo, which only a replay (a development source) should cost
-    from slipmpc.data.dataset import FORMAT_VERSION, TRIAL_PREFIX, DatasetError, read_group
+    from slipmpc.data.dataset import TRIAL_PREFIX, DatasetError, check_format_version, read_group
 
     if not path.is_file():
         what = "is not a regular file" if path.exists() else "does not exist"
@@ -168,12 +168,7 @@ def _find_trial(path: Path, trial: str | int) -> TrialData:
     except OSError as exc:
         raise DatasetError(f"{str(path)!r} is not a readable HDF5 file: {exc}") from exc
     with f:
-        version = f.attrs.get("format_version")
-        if version is not None and int(version) != FORMAT_VERSION:
-            raise DatasetError(
-                f"{str(path)!r} is in data set format {int(version)}; this slipmpc reads format "
-                f"{FORMAT_VERSION}"
-            )
+        check_format_version(path, f)
         names = sorted(k for k in f if k.startswith(TRIAL_PREFIX))
         if isinstance(trial, int) and not isinstance(trial, bool) and 0 <= trial < len(names):
             return read_group(names[trial], f[names[trial]])

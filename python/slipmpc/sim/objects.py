@@ -365,10 +365,8 @@ def get_object(name: str) -> ObjectSpec:
     try:
         return _BY_NORM[canonical_name(name)]
     except KeyError:
-        raise ObjectSpecError(
-            f"unknown object {name!r}; valid names: {sorted(ALL_OBJECTS)} "
-            f"(or a set: {list(OBJECT_SETS)}, or a TOML file of user objects)"
-        ) from None
+        valid = sorted(ALL_OBJECTS)
+        raise ObjectSpecError(f"unknown object {name!r}; valid names: {valid}") from None
 
 
 def read_toml_text(
@@ -480,7 +478,12 @@ def resolve_objects(selection: str) -> list[ObjectSpec]:
         elif low.endswith(".toml"):
             out.extend(load_objects_toml(item))
         else:
-            out.append(get_object(item))
+            try:
+                out.append(get_object(item))
+            except ObjectSpecError as exc:  # a selection takes sets and files too: say so
+                raise ObjectSpecError(
+                    f"{exc} (or a set: {list(OBJECT_SETS)}, or a TOML file of user objects)"
+                ) from None
     seen: dict[str, ObjectSpec] = {}
     for o in out:
         key = canonical_name(o.name)  # "domino" in a TOML file is the catalogue's Domino
