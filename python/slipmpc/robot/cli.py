@@ -131,6 +131,31 @@ def _refuse_options_of_other_backends(args: argparse.Namespace) -> None:
         )
 
 
+def _replay_notes(replay: Any, object_name: str, steps: int, dt: float) -> list[str]:
+    """What a replayed trial does not match in the run it feeds (it is replayed anyway: the
+    frames only exercise the loop)."""
+    import numpy as np
+
+    from slipmpc.sim.objects import canonical_name
+
+    rec = replay.trial
+    notes = []
+    if canonical_name(rec.object) != canonical_name(object_name):
+        notes.append(f"the replayed trial carried {rec.object}, this run {object_name}")
+    if len(replay.frames) < steps:
+        notes.append(
+            f"the replay holds {len(replay.frames)} frames, fewer than the run's up to {steps} "
+            "steps: its last frame is held after them"
+        )
+    period = float(np.median(np.diff(rec.time))) if len(rec.time) > 1 else dt
+    if abs(period - dt) > 0.01 * dt:
+        notes.append(
+            f"the replay was recorded every {period * 1e3:.1f} ms, the run steps every "
+            f"{dt * 1e3:.0f} ms"
+        )
+    return notes
+
+
 def run_command(args: argparse.Namespace) -> int:
     """The ``robot`` subcommand (see :func:`register`)."""
     from slipmpc.arguments import check_ensemble_flag
@@ -197,6 +222,8 @@ def run_command(args: argparse.Namespace) -> int:
 
         trial = 0 if args.tactile_trial is None else args.tactile_trial
         tactile = ReplayTactile(args.tactile_replay, trial)
+        for note in _replay_notes(tactile, spec.object_name, task.steps, task.dt):
+            print(f"note: {note}", file=sys.stderr)
     models = None if args.models_dir is None else str(args.models_dir)
     check_ensemble_flag(args.ensemble, name)
     settings = ControllerSettings(
