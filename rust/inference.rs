@@ -28,27 +28,37 @@ use crate::error::{Result, SlipMpcError, format_shape};
 use crate::model_file::ModelFile;
 use crate::optimiser::SlipEvaluator;
 
-/// The environment, and the library it was loaded from.
+/// The environment, and the library it was loaded from (resolved: [`resolved`]).
 static ENVIRONMENT: OnceLock<(Environment, PathBuf)> = OnceLock::new();
+
+/// `library` as one name for one file: through links and `..`, or made absolute when it
+/// cannot be resolved (a file removed since).
+fn resolved(library: &Path) -> PathBuf {
+    std::fs::canonicalize(library)
+        .or_else(|_| std::path::absolute(library))
+        .unwrap_or_else(|_| library.to_path_buf())
+}
 
 /// Loads ONNX Runtime from `library`, once per process: a later call returns the same
 /// environment for the same library (the same file by another path too) and refuses another
 /// one, which the process cannot load beside it.
 pub fn load_runtime(library: &Path) -> Result<&'static Environment> {
-    if let Some((env, loaded)) = ENVIRONMENT.get() {
-        let same = std::fs::canonicalize(library)
-            .is_ok_and(|p| std::fs::canonicalize(loaded).is_ok_and(|l| l == p));
-        if !same {
-            return Err(SlipMpcError::Runtime {
-                reason: format!(
-                    "ONNX Runtime is already loaded from {} in this process, which cannot load \
-                     another library ({}); pass that one",
-                    loaded.display(),
-                    library.display()
-                ),
-            });
+    let given = resolved(library);
+    let same = |(env, loaded): &'static (Environment, PathBuf)| {
+        if *loaded == given {
+            return Ok(env);
         }
-        return Ok(env);
+        Err(SlipMpcError::Runtime {
+            reason: format!(
+                "ONNX Runtime is already loaded from {} in this process, which cannot load \
+                 another library ({}); pass that one",
+                loaded.display(),
+                library.display()
+            ),
+        })
+    };
+    if let Some(loaded) = ENVIRONMENT.get() {
+        return same(loaded);
     }
     if !library.is_file() {
         return Err(SlipMpcError::Runtime {
@@ -69,7 +79,9 @@ pub fn load_runtime(library: &Path) -> Result<&'static Environment> {
         .with_name("slipmpc")
         .build()
         .map_err(|e| runtime_error("creating the ONNX Runtime environment", &e))?;
-    Ok(&ENVIRONMENT.get_or_init(|| (env, library.to_path_buf())).0)
+    // Two threads may get here at once: the first stored wins, and the other is checked
+    // against it like any later call.
+    same(ENVIRONMENT.get_or_init(|| (env, given.clone())))
 }
 
 fn runtime_error(doing: &str, e: &ort::Error) -> SlipMpcError {
@@ -178,11 +190,14 @@ impl OnnxModel {
                 ),
                 None => format!("has no {} metadata", crate::model_file::KIND_KEY),
             };
+            let hint = if declared.is_some() {
+                "is it under another graph's file name?"
+            } else {
+                "slipmpc's graphs carry it: export the models with `slipmpc export`"
+            };
             return Err(SlipMpcError::Model {
                 path: path.display().to_string(),
-                reason: format!(
-                    "{is}, expected one of {allowed:?}; is it under another graph's file name?"
-                ),
+                reason: format!("{is}, expected one of {allowed:?}; {hint}"),
             });
         };
         Ok((

@@ -16,22 +16,22 @@ use crate::error::{Result, SlipMpcError, ensure_finite, format_shape};
 use crate::spherical::{spherical_to_twist, twist_to_spherical};
 use crate::{Real, TWIST_DIM};
 
-/// Most values a batch of plans (or of their weights) may hold: 2²⁸, 1 GiB of f32. Beyond it
-/// a size error, not an allocation that aborts the process.
+/// Most values a batch of plans (or of their weights) may hold: 2²⁸, 1 GiB of f32 (2 of f64).
+/// Beyond it a size error, not an allocation that aborts the process.
 pub const MAX_BATCH_VALUES: usize = 1 << 28;
 
-/// `count` items of `each` values, or an error naming `what` when they exceed
+/// `count` `items` of `each` values, or an error naming `what` when they exceed
 /// [`MAX_BATCH_VALUES`].
-pub(crate) fn batch_values(what: &str, count: usize, each: usize) -> Result<usize> {
+pub(crate) fn batch_values(what: &str, items: &str, count: usize, each: usize) -> Result<usize> {
     match count.checked_mul(each) {
         Some(total) if total <= MAX_BATCH_VALUES => Ok(total),
         _ => Err(SlipMpcError::parameter(
             what,
             format!(
-                "at most {MAX_BATCH_VALUES} values in all ({} of {each} values each)",
+                "at most {} {items} of {each} values (2^28 values in all)",
                 MAX_BATCH_VALUES / each.max(1)
             ),
-            format!("{count} of {each} values"),
+            format!("{count} {items}"),
         )),
     }
 }
@@ -370,7 +370,8 @@ pub fn modulate<T: Real>(reference: &[T], weights: &[T], basis: &GaussianBasis) 
         ));
     }
     let plans = batch_values(
-        "weights (plans)",
+        "weights",
+        "plans",
         weights.len() / wl,
         modulator.trajectory_len(),
     )?;
@@ -425,7 +426,7 @@ mod tests {
             .map(|e| e.to_string())
             .unwrap_or_default();
         assert!(
-            e.contains("at most 268435456 values in all (10922 of"),
+            e.contains("at most 10922 plans of 24576 values (2^28 values in all), got 10923 plans"),
             "{e}"
         );
         assert!(modulate(&reference, &weights[..100 * 6], &basis).is_ok());

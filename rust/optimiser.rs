@@ -461,8 +461,8 @@ impl Optimiser {
         let capacity = config.samples + config.elites;
         // Each within its limit, samples, elites, horizon and basis could still ask for more
         // than can be allocated together.
-        let plan_values = batch_values("samples + elites (plans)", capacity, c * TWIST_DIM)?;
-        let weight_values = batch_values("samples + elites (weights)", capacity, n * TWIST_DIM)?;
+        let plan_values = batch_values("samples + elites", "plans", capacity, c * TWIST_DIM)?;
+        let weight_values = batch_values("samples + elites", "weights", capacity, n * TWIST_DIM)?;
         let rng = Xoshiro256PlusPlus::seed_from_u64(config.seed);
         Ok(Self {
             modulator: Modulator::new(basis, &vec![0.0_f32; c * TWIST_DIM])?,
@@ -925,7 +925,10 @@ mod tests {
             .err()
             .map(|e| e.to_string())
             .unwrap_or_default();
-        assert!(e.contains("samples + elites (plans)"), "{e}");
+        assert!(
+            e.contains("samples + elites: at most 10922 plans of"),
+            "{e}"
+        );
         Ok(())
     }
 

@@ -3,8 +3,9 @@
 //! place ([`exception_for`]).
 //!
 //! Arrays: float32 and float64 ndarrays are computed in their own precision (float64 when the
-//! inputs of one call mix the two); nested sequences of numbers are read as float64; any other
-//! dtype is a `DTypeError`.
+//! inputs of one call mix the two); integer ndarrays are read as float64 (whatever their width)
+//! and byte-swapped float32/float64 ones as their type; nested sequences of numbers are read as
+//! float64; any other dtype (bool, float16, complex, …) is a `DTypeError`.
 
 use numpy::{
     PyArray1, PyArrayDescrMethods, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArray,
@@ -95,7 +96,7 @@ fn exceptions(py: Python<'_>) -> PyResult<&Exceptions> {
             shape: sub("ShapeError", "An array had the wrong shape.")?,
             dtype: sub(
                 "DTypeError",
-                "An array had an element type other than float32/float64.",
+                "An array held something other than numbers (float32, float64 or integers).",
             )?,
             non_finite: sub("NonFiniteError", "An input held NaN or infinity.")?,
             parameter: sub(
@@ -151,8 +152,9 @@ enum FloatData {
     F64(Vec<f64>),
 }
 
-/// An integer array as float64 (what numpy computes with it), a float32 or float64 array in
-/// the other byte order as the same type in this one; any other array as it is (refused next).
+/// An integer array as float64 (whatever its width: a float32 computation with it is done in
+/// float64), a float32 or float64 array in the other byte order as the same type in this one;
+/// any other array as it is (refused next).
 fn converted_array<'py>(
     array: &Bound<'py, PyUntypedArray>,
 ) -> PyResult<Bound<'py, PyUntypedArray>> {
@@ -1223,8 +1225,9 @@ impl PyStepResult {
     fn optimised(&self) -> bool {
         self.inner.optimised
     }
-    /// Whether a bent plan replaced the reference (False on the fast path and when no plan was
-    /// predicted safer than the reference by min_risk_reduction).
+    /// Whether a bent plan replaced the reference (False on the fast path, when no plan was
+    /// predicted safer than the reference by min_risk_reduction, and when the best plan found
+    /// is the projected reference itself, bit for bit).
     #[getter]
     fn accepted(&self) -> bool {
         self.inner.accepted

@@ -254,6 +254,6 @@ def test_a_failed_reset_ends_the_episode_it_would_have_replaced() -> None:
 
 
 def test_bytes_and_dicts_are_not_lists_of_names() -> None:
-    for value in (b"Domino", {"Domino": 1}):
+    for value in (b"Domino", bytearray(b"Domino"), {"Domino": 1}):
         with pytest.raises(TypeError, match="objects must be a name or a list of names"):
             CarryEnv(objects=value)

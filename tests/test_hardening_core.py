@@ -528,6 +528,12 @@ def test_a_second_runtime_library_is_refused_not_ignored(tmp_path: Path) -> None
     link = tmp_path / "link.so"
     link.symlink_to(lib)  # the same file by another name is the same library
     slipmpc._core.ControllerCore(str(link), "split", encode, rollout)
+    here = os.getcwd()
+    os.chdir(lib.parent)  # and by a relative name
+    try:
+        slipmpc._core.ControllerCore(lib.name, "split", encode, rollout)
+    finally:
+        os.chdir(here)
 
 
 def test_a_fused_graph_outside_split_mode_is_refused() -> None:

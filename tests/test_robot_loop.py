@@ -309,6 +309,22 @@ def test_a_stop_between_a_command_and_its_observation_leaves_whole_steps(env: Sl
     assert set(lengths.values()) == {res.steps} == {9}, lengths
 
 
+def test_an_interrupt_during_the_start_preempts_the_backend(env: SlipEnv) -> None:
+    spec = TrialSpec("Domino", "TM-1", "trapezoid")
+    halted: list[bool] = []
+
+    class MovingToStart(MujocoBackend):
+        def start(self, *args: object, **kwargs: object) -> Observation:
+            raise KeyboardInterrupt  # Ctrl-C during the move to the start position
+
+        def halt(self) -> None:
+            halted.append(True)
+
+    with pytest.raises(KeyboardInterrupt):
+        RobotLoop(MovingToStart(spec, env)).run(OpenLoopController(), trial_task(spec))
+    assert halted == [True]
+
+
 def test_an_ignored_sigint_stays_ignored_during_the_stop(env: SlipEnv) -> None:
     spec = TrialSpec("Domino", "TM-1", "trapezoid", **SHORT)  # type: ignore[arg-type]
 

@@ -205,7 +205,8 @@ def test_a_replay_that_does_not_match_the_run_is_noted(recording: Path) -> None:
 
     replay = ReplayTactile(recording)
     assert _replay_notes(replay, replay.trial.object, 1, 0.05) == []
-    notes = _replay_notes(replay, "Rice", 10_000, 0.02)
+    assert _replay_notes(replay, replay.trial.object, len(replay.frames), 0.05) == []
+    notes = _replay_notes(replay, "Rice", len(replay.frames) + 1, 0.02)
     assert notes[0] == f"the replayed trial carried {replay.trial.object}, this run Rice"
     assert notes[1].startswith(f"the replay holds {len(replay.frames)} frames, fewer than")
     assert notes[2] == "the replay was recorded every 50.0 ms, the run steps every 20 ms"

@@ -39,7 +39,9 @@ SPEC = TrialSpec("Domino", "tm1", "trapezoid", start=START, goal=GOAL)
 
 def partials(path: Path) -> list[Path]:
     """The partial files a video of ``path`` is written to until it is complete."""
-    return sorted(path.parent.glob(f"{path.stem}.*.partial{path.suffix}"))
+    near = path.parent.glob(f"{path.stem}.*.partial{path.suffix}")
+    hidden = path.parent.glob(f".slipmpc-*.partial{path.suffix}")  # for names near NAME_MAX
+    return sorted([*near, *hidden])
 
 
 def _trial(video: TrialRecorder | None = None) -> TrialLog:
@@ -132,6 +134,17 @@ def test_a_user_file_named_like_a_partial_is_never_written_over(tmp_path: Path) 
     assert probe_video(path).frames == 1
     assert mine.read_bytes() == b"the user's"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["trial.gif", "trial.partial.gif"]
+
+
+def test_a_target_name_near_name_max_still_gets_a_partial_file(tmp_path: Path) -> None:
+    path = tmp_path / ("v" * 250 + ".gif")  # 254 bytes: "<stem>.<random>.partial.gif" would not fit
+    env = SlipEnv()
+    obs = env.reset("Domino", "tm1", "trapezoid", START, GOAL)
+    with TrialRecorder(path, RenderConfig(width=64, height=48)) as rec:
+        rec(env, obs, None)
+        assert [p.name.startswith(".slipmpc-") for p in partials(path)] == [True]
+    assert probe_video(path).frames == 1
+    assert not partials(path)
 
 
 @pytest.mark.parametrize(

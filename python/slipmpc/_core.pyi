@@ -6,8 +6,9 @@ import numpy as np
 import numpy.typing as npt
 
 _FloatArray: TypeAlias = npt.NDArray[np.float32] | npt.NDArray[np.float64]
-# ndarrays of float32/float64 keep their precision; scalars and nested sequences are read as
-# float64 and follow a float32 ndarray's precision when mixed with one.
+# ndarrays of float32/float64 keep their precision; integer ndarrays are read as float64;
+# scalars and nested sequences are read as float64 and follow a float32 ndarray's precision
+# when mixed with one.
 _ArrayLike: TypeAlias = _FloatArray | float | Any
 
 __all__ = [
@@ -87,7 +88,7 @@ class ShapeError(InputError):
     """An array had the wrong shape."""
 
 class DTypeError(InputError):
-    """An array had an element type other than float32/float64."""
+    """An array held something other than numbers (float32, float64 or integers)."""
 
 class NonFiniteError(InputError):
     """An input held NaN or infinity."""

@@ -201,7 +201,10 @@ def _resolve_object(text: str) -> ObjectSpec:
             f"--object takes one object, a catalogue name or a .toml file of one, not the set "
             f"{text!r}"
         )
-    return get_object(text)
+    try:
+        return get_object(text)
+    except ValueError as exc:  # --object also takes a file
+        raise ValueError(f"{exc} (or a .toml file holding one object)") from None
 
 
 def _settings(args: argparse.Namespace) -> ControllerSettings:

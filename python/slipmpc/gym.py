@@ -268,8 +268,10 @@ class CarryEnv(gym.Env[dict[str, Any], NDArray[Any]]):
             raise ValueError(f"gripper must be 'franka' or 'mhz2', got {gripper!r}")
         self.render_mode = render_mode
         for key, value in (("objects", objects), ("motions", motions), ("profiles", profiles)):
-            # bytes iterate as integers and a dict as its keys: neither is a list of names.
-            if not isinstance(value, str | Iterable) or isinstance(value, bytes | Mapping):
+            # bytes-likes iterate as integers and a dict as its keys: neither lists names.
+            if not isinstance(value, str | Iterable) or isinstance(
+                value, bytes | bytearray | memoryview | Mapping
+            ):
                 raise TypeError(
                     f"{key} must be a name or a list of names, got {type(value).__name__} {value!r}"
                 )
@@ -345,8 +347,8 @@ class CarryEnv(gym.Env[dict[str, Any], NDArray[Any]]):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, NDArray[np.float32]], dict[str, Any]]:
         """Grasp a packet at the start pose; returns the first observation and ``info``."""
-        super().reset(seed=seed)
         self._over = True  # until this reset succeeds: a failed one leaves no episode to step
+        super().reset(seed=seed)
         if options is not None and not isinstance(options, Mapping):
             raise TypeError(
                 f"options must be a dict with keys from {list(RESET_OPTIONS)} or None, got "

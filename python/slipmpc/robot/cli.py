@@ -144,7 +144,7 @@ def _replay_notes(replay: Any, object_name: str, steps: int, dt: float) -> list[
         notes.append(f"the replayed trial carried {rec.object}, this run {object_name}")
     if len(replay.frames) < steps:
         notes.append(
-            f"the replay holds {len(replay.frames)} frames, fewer than the run's up to {steps} "
+            f"the replay holds {len(replay.frames)} frames, fewer than the plan's {steps} "
             "steps: its last frame is held after them"
         )
     period = float(np.median(np.diff(rec.time))) if len(rec.time) > 1 else dt
@@ -222,7 +222,7 @@ def run_command(args: argparse.Namespace) -> int:
 
         trial = 0 if args.tactile_trial is None else args.tactile_trial
         tactile = ReplayTactile(args.tactile_replay, trial)
-        for note in _replay_notes(tactile, spec.object_name, task.steps, task.dt):
+        for note in _replay_notes(tactile, spec.object_name, len(task.reference), task.dt):
             print(f"note: {note}", file=sys.stderr)
     models = None if args.models_dir is None else str(args.models_dir)
     check_ensemble_flag(args.ensemble, name)

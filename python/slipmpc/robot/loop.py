@@ -717,7 +717,7 @@ class RobotLoop:
         stop = self._safe_stop(sent, bounds, pacer, reason, message)
         # A stop between a step's command and its observation leaves that command without
         # one: the series end at the last whole step.
-        whole = len(rows["time"])
+        whole = min(len(values) for values in rows.values())
         for values in rows.values():
             del values[whole:]
         series = _arrays(rows)
