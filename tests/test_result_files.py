@@ -54,7 +54,7 @@ def test_a_failed_write_keeps_the_previous_file(tmp_path: Path, monkeypatch) -> 
     monkeypatch.setattr(os, "fsync", disk_full)
     with pytest.raises(ResultWriteError, match=r"^cannot write '.*r.json': No space left") as e:
         write_text(path, "{half")
-    assert e.value.errno == 28
+    assert (e.value.errno, e.value.filename) == (28, str(path))
     assert strict_load(path.read_text()) == {"good": 1}
     assert sorted(p.name for p in tmp_path.iterdir()) == ["r.json"]  # no .partial left
 

@@ -313,8 +313,8 @@ def write_bytes(path: str | Path, data: bytes) -> Path:
     Raises:
         OutputPathError: ``path`` is a directory, block device or socket, or a file is in the
             way of its directory.
-        ResultWriteError: the write itself failed (disk full, an I/O error); a regular file is
-            then left as it was.
+        ResultWriteError: the write itself failed (disk full, permission, an I/O error; its
+            ``errno`` and ``filename`` are the failure's); a regular file is then left as it was.
     """
     path = Path(path)
     try:
@@ -323,7 +323,7 @@ def write_bytes(path: str | Path, data: bytes) -> Path:
         raise
     except OSError as exc:  # the bare errno text would not say which file
         raise ResultWriteError(
-            exc.errno, f"cannot write {str(path)!r}: {exc.strerror or exc}"
+            exc.errno, f"cannot write {str(path)!r}: {exc.strerror or exc}", str(path)
         ) from exc
 
 
