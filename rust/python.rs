@@ -764,9 +764,56 @@ macro_rules! optimiser_config {
                 $( d.set_item(stringify!($field), self.$field.clone())?; )*
                 Ok(d)
             }
+
+            /// A hash that equal configs share (`eq` compares the fields).
+            fn hash_value(&self) -> u64 {
+                let mut h = std::collections::hash_map::DefaultHasher::new();
+                $( ConfigHash::feed(&self.$field, &mut h); )*
+                std::hash::Hasher::finish(&h)
+            }
         }
     };
 }
+
+/// A setting's contribution to [`PyOptimiserConfig`]'s hash: floats by their bits, with −0.0
+/// as +0.0, which compare equal (NaN is never a setting).
+trait ConfigHash {
+    fn feed(&self, h: &mut std::collections::hash_map::DefaultHasher);
+}
+
+impl ConfigHash for f64 {
+    fn feed(&self, h: &mut std::collections::hash_map::DefaultHasher) {
+        std::hash::Hash::hash(&(self + 0.0).to_bits(), h);
+    }
+}
+
+impl ConfigHash for [f64; 6] {
+    fn feed(&self, h: &mut std::collections::hash_map::DefaultHasher) {
+        for v in self {
+            v.feed(h);
+        }
+    }
+}
+
+impl ConfigHash for Option<f64> {
+    fn feed(&self, h: &mut std::collections::hash_map::DefaultHasher) {
+        std::hash::Hash::hash(&self.is_some(), h);
+        if let Some(v) = self {
+            v.feed(h);
+        }
+    }
+}
+
+macro_rules! hash_as_is {
+    ($($t:ty),*) => {$(
+        impl ConfigHash for $t {
+            fn feed(&self, h: &mut std::collections::hash_map::DefaultHasher) {
+                std::hash::Hash::hash(self, h);
+            }
+        }
+    )*};
+}
+hash_as_is!(usize, u64, bool);
 
 optimiser_config! {
     /// Candidates of the first iteration.
@@ -924,6 +971,10 @@ impl PyOptimiserConfig {
         py: Python<'py>,
     ) -> PyResult<(Bound<'py, PyTuple>, Bound<'py, PyDict>)> {
         Ok((PyTuple::empty(py), self.dict(py)?))
+    }
+
+    fn __hash__(&self) -> u64 {
+        self.hash_value()
     }
 
     fn __repr__(&self, py: Python<'_>) -> PyResult<String> {

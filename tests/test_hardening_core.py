@@ -557,3 +557,14 @@ def test_step_result_repr_is_python_spelt(controllers: dict[str, ProactiveContro
     text = repr(r)
     assert f"feasible={r.feasible}, optimised={r.optimised}, accepted={r.accepted}" in text, text
     assert "command=[0.0000, 0.0000" in text, text
+
+
+def test_equal_optimiser_configs_hash_alike() -> None:
+    a, b = slipmpc.OptimiserConfig(), slipmpc.OptimiserConfig()
+    assert a == b
+    assert hash(a) == hash(b)
+    assert len({a, b, a.replace(samples=41)}) == 2
+    # −0.0 == 0.0, so they must hash alike too.
+    z, nz = a.replace(noise_colour=0.0), a.replace(noise_colour=-0.0)
+    assert z == nz
+    assert hash(z) == hash(nz)
