@@ -190,7 +190,8 @@ def test_a_file_without_recorded_environment_is_not_resumed(
         ({"trials": 2.5}, "trials must be an integer in"),
         # refused at once, not after minutes of planning trials that would take years
         ({"trials": 10**12}, "trials must be an integer in .*, got 1000000000000"),
-        ({"seed": -3}, "seed must be a non-negative integer"),
+        ({"seed": -3}, r"seed must be an integer in \[0, 2\*\*64\)"),
+        ({"seed": 2**64}, r"seed must be an integer in \[0, 2\*\*64\), got 18446744073709551616"),
         ({"workers": 0}, "workers must be a positive integer"),
         ({"objects": []}, "at least one object"),
         ({"out": "data.csv"}, r"must end in \.h5"),
@@ -327,3 +328,54 @@ def test_a_trial_no_draw_can_run_is_an_error(monkeypatch: pytest.MonkeyPatch) ->
         collect_mod.run_trial(env, plan)
     assert "joint 4 at its range" in str(e.value)
     assert collect_mod.MAX_DRAWS == 40
+
+
+def test_an_interrupted_larger_collection_is_not_merged_into_a_smaller_one(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # Interrupted after 3 of 4 trials, then asked for 2: it wrote a 3-trial file.
+    out = tmp_path / "d.h5"
+    real, done = collect_mod._work, []
+
+    def stop_after_three(plan: object) -> None:
+        if len(done) == 3:
+            raise KeyboardInterrupt
+        real(plan)
+        done.append(plan)
+
+    monkeypatch.setattr(collect_mod, "_work", stop_after_three)
+    with pytest.raises(KeyboardInterrupt):
+        collect(4, out, OBJS, seed=3, workers=1, progress=False)
+    monkeypatch.setattr(collect_mod, "_work", real)
+    with pytest.raises(CollectError, match=r"holds 1 finished trials .* beyond trials=2: resume "):
+        collect(2, out, OBJS, seed=3, workers=1, progress=False)
+    assert not out.exists()
+    res = collect(4, out, OBJS, seed=3, workers=1, progress=False)  # the resume keeps them
+    assert (res.n_trials, res.n_new) == (4, 1)
+
+
+def test_a_run_that_failed_before_its_first_trial_does_not_block_another(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    out = tmp_path / "d.h5"
+    real, done = collect_mod._work, []
+
+    def stop_after(n: int):  # type: ignore[no-untyped-def]
+        def work(plan: object) -> None:
+            if len(done) == n:
+                raise KeyboardInterrupt
+            real(plan)
+            done.append(plan)
+
+        return work
+
+    monkeypatch.setattr(collect_mod, "_work", stop_after(0))
+    with pytest.raises(KeyboardInterrupt):
+        collect(2, out, OBJS, seed=5, workers=1, progress=False)
+    monkeypatch.setattr(collect_mod, "_work", stop_after(1))
+    with pytest.raises(KeyboardInterrupt):  # another seed: nothing of the first run to keep
+        collect(2, out, OBJS, seed=6, workers=1, progress=False)
+    monkeypatch.setattr(collect_mod, "_work", real)
+    # Now a finished trial of seed 6 is there: another seed is refused, saying which setting.
+    with pytest.raises(CollectError, match=r"different collection: seed 6 then, 7 now; resume"):
+        collect(2, out, OBJS, seed=7, workers=1, progress=False)

@@ -420,6 +420,10 @@ def test_objects_the_grasp_cannot_hold_are_refused_by_run_and_collect(
     assert main([*argv, "--quiet", "--workers", "1"]) == 2
     assert why in one_line_error(capsys.readouterr().err, "collect")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["heavy.toml"]  # nothing written
+    # sim-check ran it and reported "0 trials past 6°" for an object that dropped every time.
+    assert main(["sim-check", "--out", str(tmp_path / "c"), "--objects", str(toml)]) == 2
+    assert why in one_line_error(capsys.readouterr().err, "sim-check")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["heavy.toml"]  # no folder "c" either
 
 
 def test_what_the_catalogue_and_the_random_objects_hold() -> None:

@@ -205,8 +205,9 @@ def plan_trials(
         raise CollectError(f"trials must be an integer in [1, {MAX_TRIALS:,}], got {n!r}")
     if not objects:
         raise CollectError("at least one object is needed")
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise CollectError(f"seed must be a non-negative integer, got {seed!r}")
+    # HDF5 stores the seed as a 64-bit attribute: a larger one failed only at the merge.
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**64:
+        raise CollectError(f"seed must be an integer in [0, 2**64), got {seed!r}")
     if randomise is not None:
         randomise.check(objects)
     out = []
@@ -558,11 +559,14 @@ def _collect(
             )
     parts.mkdir(exist_ok=True)
     mpath = parts / "manifest.json"
-    if mpath.exists():
-        if json.loads(mpath.read_text()) != json.loads(json.dumps(manifest)):
+    # A run that failed before its first trial leaves only the manifest: nothing to keep.
+    if mpath.exists() and any(parts.glob(f"{TRIAL_PREFIX}*.h5")):
+        stored, wanted = json.loads(mpath.read_text()), json.loads(json.dumps(manifest))
+        if stored != wanted:
             raise CollectError(
-                f"{parts} holds trials of a different collection (seed/objects/environment); "
-                "use another --out or delete it"
+                f"{parts} holds trials of a different collection: "
+                f"{_differences(stored, wanted)}; resume with the same settings, or use another "
+                "--out or delete it"
             )
     else:
         tmp = mpath.with_suffix(".tmp")
@@ -570,6 +574,19 @@ def _collect(
         os.replace(tmp, mpath)
     for stale in parts.glob("*.tmp*"):  # leftovers of an interrupted write
         stale.unlink()
+    # Trials an interrupted collection of more trials left: merged, they would make the data
+    # set larger than asked for (and refused by the same command next time).
+    beyond = sorted(
+        i
+        for i in (int(p.stem[len(TRIAL_PREFIX) :]) for p in parts.glob(f"{TRIAL_PREFIX}*.h5"))
+        if i >= trials
+    )
+    if beyond:
+        raise CollectError(
+            f"{parts} holds {len(beyond)} finished trials of an interrupted collection of more "
+            f"trials (up to trial {beyond[-1]}), beyond trials={trials}: resume with "
+            f"trials ≥ {beyond[-1] + 1} to keep them, or delete {parts}"
+        )
 
     done: set[int] = set()
     if old is not None:
@@ -598,7 +615,7 @@ def _collect(
                 run_tasks(
                     _work,
                     pending,
-                    workers,
+                    min(workers, len(pending)),  # no worker without a trial to run
                     _init_worker,
                     (cfg, parts),
                     lambda _: bar.update(),

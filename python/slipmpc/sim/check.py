@@ -34,7 +34,7 @@ from slipmpc.contract import MAX_JOINT_SPEED, SLIP_THRESHOLD_DEG
 from slipmpc.result_files import save_figure, write_json
 from slipmpc.sim.env import EnvConfig, SlipEnv
 from slipmpc.sim.gripper import GripperParams, LaggedForceGripper
-from slipmpc.sim.objects import ALL_OBJECTS, ObjectSpec, get_object
+from slipmpc.sim.objects import ALL_OBJECTS, ObjectSpec, check_holdable, get_object
 from slipmpc.sim.tactile import split_frame
 from slipmpc.sim.trajectories import MOTIONS, POSE_SETS, PROFILES
 
@@ -358,6 +358,7 @@ def run(
     """Every check; writes ``sim_check.json`` and the figures into ``out``. ``objects``:
     catalogue names or specs (user objects) of the lead-time runs."""
     specs = [o if isinstance(o, ObjectSpec) else get_object(o) for o in objects]  # fail now
+    check_holdable(specs)  # an object no grasp holds would drop, and count as never slipping
     out.mkdir(parents=True, exist_ok=True)
     result: dict[str, Any] = {
         "mujoco_version": mujoco.__version__,
