@@ -185,7 +185,9 @@ def test_the_uskin_source_maps_both_pads_and_refuses_stale_readings() -> None:
     np.testing.assert_array_equal(f.frames[1], 2 * f.frames[0])
     assert stream.value is not None
     stream.value = (stream.value[0], stream.value[1], time.monotonic() - 0.2)
-    with pytest.raises(LoopTimeoutError, match=r"200 ms old .* the stream has stopped"):
+    # 200 ms and the time to get here: 201 ms on a loaded host.
+    stale = r"reading is 2\d\d ms old \(more than 50 ms\): the stream has stopped"
+    with pytest.raises(LoopTimeoutError, match=stale):
         src.read()
     src.close()
     assert stream.closed
