@@ -153,7 +153,7 @@ def _nearest_dir(path: Path, what: str, directory: bool = False) -> Path:
         )
     # os.access answers yes to root everywhere, also in /sys and /proc: try it.
     try:
-        fd, probe = _create_partial(p / ".slipmpc-check")
+        fd, probe = create_partial(p / ".slipmpc-check")
     except OSError as exc:
         raise OutputPathError(
             f"{what} {str(path)!r}: cannot create files in {str(p)!r}{missing}: "
@@ -291,13 +291,18 @@ def _write_in_place(path: Path, data: bytes) -> None:
             os.fsync(f.fileno())
 
 
-def _create_partial(target: Path) -> tuple[int, Path]:
-    """A new file beside ``target`` (never following a link planted under its name)."""
+def create_partial(target: Path, *, keep_suffix: bool = False) -> tuple[int, Path]:
+    """Create a new file beside ``target`` that it is written to until complete:
+    ``<name>.<random>.partial``, or ``<stem>.<random>.partial<suffix>`` with ``keep_suffix``
+    (for writers that pick a format by the extension). Created exclusively and never through a
+    link, so it is never a file of the user's that happens to have the name; returns its open
+    descriptor (write-only) and its path."""
     flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC
+    stem, suffix = (target.stem, target.suffix) if keep_suffix else (target.name, "")
     for _ in range(100):
-        name = f"{target.name}.{secrets.token_hex(4)}.partial"
+        name = f"{stem}.{secrets.token_hex(4)}.partial{suffix}"
         if len(name.encode()) > 255:  # NAME_MAX: keep the partial's name short
-            name = f".slipmpc-{secrets.token_hex(8)}.partial"
+            name = f".slipmpc-{secrets.token_hex(8)}.partial{suffix}"
         partial = target.with_name(name)
         try:
             return os.open(partial, flags, 0o666), partial
@@ -359,7 +364,7 @@ def _write_bytes(path: Path, data: bytes) -> Path:
                 f"({exc.strerror}); give {ALLOWED}"
             ) from None
     try:
-        fd, partial = _create_partial(target)
+        fd, partial = create_partial(target)
     except OSError as exc:
         if st is not None and isinstance(exc, PermissionError):
             _write_in_place(target, data)  # a writable file in a directory we may not create in
@@ -433,6 +438,7 @@ __all__ = [
     "check_distinct",
     "check_output",
     "check_output_dir",
+    "create_partial",
     "figure_format",
     "file_kind",
     "plain",

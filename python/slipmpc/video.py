@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import math
 import os
-import secrets
 import stat
 import tempfile
 from collections.abc import Generator
@@ -30,6 +29,7 @@ from typing import Any, Self
 import numpy as np
 from numpy.typing import NDArray
 
+from slipmpc import result_files
 from slipmpc.contract import Observation
 from slipmpc.control.interface import StepInfo
 from slipmpc.result_files import file_kind
@@ -116,20 +116,12 @@ def ffmpeg_exe() -> str:
 
 def create_partial(path: Path) -> Path:
     """Create the new, empty file a video is written to until it is complete:
-    ``<stem>.<random>.partial<ext>`` beside ``path`` (created exclusively, so it is never a
-    file of the user's that happens to have the name)."""
+    ``<stem>.<random>.partial<ext>`` beside ``path`` (the encoder picks its format by the
+    extension; see :func:`slipmpc.result_files.create_partial`)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC
-    while True:
-        name = f"{path.stem}.{secrets.token_hex(4)}.partial{path.suffix}"
-        if len(name.encode()) > 255:  # NAME_MAX: a target name near it still gets a partial
-            name = f".slipmpc-{secrets.token_hex(8)}.partial{path.suffix}"
-        partial = path.with_name(name)
-        try:
-            os.close(os.open(partial, flags, 0o666))
-        except FileExistsError:
-            continue
-        return partial
+    fd, partial = result_files.create_partial(path, keep_suffix=True)
+    os.close(fd)
+    return partial
 
 
 def written(path: Path, frames: int, replaced: bool) -> str:
