@@ -379,3 +379,34 @@ def test_a_run_that_failed_before_its_first_trial_does_not_block_another(
     # Now a finished trial of seed 6 is there: another seed is refused, saying which setting.
     with pytest.raises(CollectError, match=r"different collection: seed 6 then, 7 now; resume"):
         collect(2, out, OBJS, seed=7, workers=1, progress=False)
+
+
+@pytest.mark.parametrize(
+    "edit",
+    [
+        lambda f: f.attrs.__setitem__("objects_json", "not json"),  # ValueError was a traceback
+        lambda f: f.attrs.__setitem__("seed", np.arange(3)),  # TypeError was a traceback
+    ],
+)
+def test_an_existing_file_with_malformed_attributes_is_refused(
+    reference_file: Path, tmp_path: Path, edit
+) -> None:
+    bad = _copy_with(reference_file, tmp_path / "bad.h5", edit)
+    before = bad.read_bytes()
+    with pytest.raises(CollectError, match=r"exists but is not a slipmpc data set \((\w+Error)"):
+        collect(5, bad, OBJS, seed=11, workers=1, progress=False)
+    assert bad.read_bytes() == before
+
+
+def test_the_merge_never_touches_a_file_of_the_users_beside_the_output(tmp_path: Path) -> None:
+    # The merge wrote to the fixed name <out>.tmp, deleting a user's file of that name first
+    # (and failing after every trial when a directory had it).
+    out = tmp_path / "d.h5"
+    mine = tmp_path / "d.h5.tmp"
+    mine.write_text("my notes")
+    folder = tmp_path / "d.h5.tmp.d"
+    folder.mkdir()
+    res = collect(1, out, OBJS[:1], seed=3, workers=1, progress=False)
+    assert res.n_trials == 1
+    assert mine.read_text() == "my notes"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.h5", "d.h5.tmp", "d.h5.tmp.d"]

@@ -25,8 +25,8 @@ parts and its lock live beside the file it points to.
 
 Each worker writes its finished trial to ``<out>.parts/trial_XXXXX.h5`` through a
 temporary file and an atomic rename, so a crash or Ctrl-C never leaves a half-written
-trial behind. When all trials exist they are merged into ``<out>.tmp``, which is renamed
-onto ``<out>`` (atomic), and the parts are removed. A rerun of the same command skips the
+trial behind. When all trials exist they are merged into a new file beside ``<out>``
+(``<out>.<random>.partial``), which is renamed onto ``<out>`` (atomic), and the parts are removed. A rerun of the same command skips the
 trials already in the parts directory or in an existing ``<out>`` (a finished file can thus
 be extended with more trials); a rerun with a different seed or object list is refused.
 
@@ -66,7 +66,7 @@ from slipmpc.data.dataset import (
     slip_statistics,
     trial_name,
 )
-from slipmpc.result_files import file_kind
+from slipmpc.result_files import create_partial, file_kind
 from slipmpc.sim.env import EnvConfig, EnvError, SlipEnv
 from slipmpc.sim.gripper import ConstantForceGripper
 from slipmpc.sim.objects import ObjectSpec, check_holdable
@@ -441,9 +441,10 @@ def _existing_manifest(out: Path) -> dict[str, Any] | None:
                 # Files written before it was recorded read None: they cannot be resumed.
                 "env_config": json.loads(f.attrs.get("env_config_json", "null")),
             }
-    except (OSError, KeyError) as exc:
+    except (OSError, KeyError, TypeError, ValueError) as exc:  # ValueError: bad JSON, a string
         raise CollectError(
-            f"{out} exists but is not a slipmpc data set ({exc}); choose another --out"
+            f"{out} exists but is not a slipmpc data set ({type(exc).__name__}: {exc}); "
+            "choose another --out"
         ) from exc
 
 
@@ -654,8 +655,8 @@ def _collect(
 
 
 def _merge(out: Path, parts: Path, indices: Sequence[int], manifest: dict[str, Any]) -> None:
-    """Copy existing trials of ``out`` and the part files into ``<out>.tmp``, rename onto
-    ``out`` and remove the parts."""
+    """Copy existing trials of ``out`` and the part files into a partial file beside it, rename
+    that onto ``out`` and remove the parts."""
     import h5py
 
     have_old = out.exists()
@@ -666,25 +667,29 @@ def _merge(out: Path, parts: Path, indices: Sequence[int], manifest: dict[str, A
         if n_old >= len(indices):
             shutil.rmtree(parts, ignore_errors=True)
             return
-    tmp = out.with_name(out.name + ".tmp")
-    tmp.unlink(missing_ok=True)  # never write through whatever is in its place
-    with h5py.File(tmp, "w") as dst:
-        src_old = h5py.File(out, "r") if have_old else None
-        try:
-            names_old = set(src_old.keys()) if src_old is not None else set()
-            for name in sorted(names_old | names_new):
-                if name in names_new:
-                    with h5py.File(parts / f"{name}.h5", "r") as src:
-                        src.copy(src[name], dst, name)
-                elif src_old is not None:
-                    src_old.copy(src_old[name], dst, name)
-            n = sum(1 for k in dst if k.startswith(TRIAL_PREFIX))
-            for k, v in _file_attrs(manifest, n).items():
-                dst.attrs[k] = v
-        finally:
-            if src_old is not None:
-                src_old.close()
-    if have_old:  # the data set keeps its permission bits
-        os.chmod(tmp, stat.S_IMODE(os.stat(out).st_mode))
-    os.replace(tmp, out)
+    fd, tmp = create_partial(out)  # a new file of its own: never one of the user's
+    os.close(fd)
+    try:
+        with h5py.File(tmp, "w") as dst:
+            src_old = h5py.File(out, "r") if have_old else None
+            try:
+                names_old = set(src_old.keys()) if src_old is not None else set()
+                for name in sorted(names_old | names_new):
+                    if name in names_new:
+                        with h5py.File(parts / f"{name}.h5", "r") as src:
+                            src.copy(src[name], dst, name)
+                    elif src_old is not None:
+                        src_old.copy(src_old[name], dst, name)
+                n = sum(1 for k in dst if k.startswith(TRIAL_PREFIX))
+                for k, v in _file_attrs(manifest, n).items():
+                    dst.attrs[k] = v
+            finally:
+                if src_old is not None:
+                    src_old.close()
+        if have_old:  # the data set keeps its permission bits
+            os.chmod(tmp, stat.S_IMODE(os.stat(out).st_mode))
+        os.replace(tmp, out)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
     shutil.rmtree(parts, ignore_errors=True)
