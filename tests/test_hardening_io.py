@@ -426,6 +426,31 @@ def test_objects_the_grasp_cannot_hold_are_refused_by_run_and_collect(
     assert sorted(p.name for p in tmp_path.iterdir()) == ["heavy.toml"]  # no folder "c" either
 
 
+TOWER = 'name = "Tower"\nsize = [0.06, 0.05, 0.39]\nmass = 0.3\n'
+
+
+def test_an_object_too_tall_for_the_poses_is_refused_before_any_trial(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # collect failed at its first trial after 40 draws; sim-check after its first checks (~24 s).
+    from slipmpc.sim.env import SlipEnv
+
+    forbid(monkeypatch, SlipEnv, "reset", "a trial was started")
+    toml = tmp_path / "tower.toml"
+    toml.write_text(TOWER)
+    why = "hangs 0.37 m below the pads"
+    out = tmp_path / "t.h5"
+    argv = ["collect", "--trials", "2", "--out", str(out), "--objects", str(toml), "--quiet"]
+    assert main(argv) == 2
+    line = one_line_error(capsys.readouterr().err, "collect")
+    assert "Tower cannot be collected: the trials start at heights up to 0.4 m" in line
+    assert why in line and "at least 0.42 m high" in line
+    assert main(["sim-check", "--out", str(tmp_path / "c"), "--objects", str(toml)]) == 2
+    line = one_line_error(capsys.readouterr().err, "sim-check")
+    assert "Tower does not fit the lead times' default poses" in line and why in line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["tower.toml"]  # nothing written
+
+
 def test_what_the_catalogue_and_the_random_objects_hold() -> None:
     from slipmpc.contract import MHZ2_MAX_FORCE
     from slipmpc.sim.objects import ALL_OBJECTS, ObjectSpec, hold_error

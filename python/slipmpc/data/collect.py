@@ -26,9 +26,10 @@ parts and its lock live beside the file it points to.
 Each worker writes its finished trial to ``<out>.parts/trial_XXXXX.h5`` through a
 temporary file and an atomic rename, so a crash or Ctrl-C never leaves a half-written
 trial behind. When all trials exist they are merged into a new file beside ``<out>``
-(``<out>.<random>.partial``), which is renamed onto ``<out>`` (atomic), and the parts are removed. A rerun of the same command skips the
-trials already in the parts directory or in an existing ``<out>`` (a finished file can thus
-be extended with more trials); a rerun with a different seed or object list is refused.
+(``<out>.<random>.partial``), which is renamed onto ``<out>`` (atomic), and the parts are
+removed. A rerun of the same command skips the trials already in the parts directory or in an
+existing ``<out>`` (a finished file can thus be extended with more trials); a rerun with a
+different seed or object list is refused.
 
 Domain randomisation (``randomise``, off by default) draws each trial's world from its own
 generator ``(randomisation seed, S, i)``, apart from the draws above, which it leaves as they
@@ -67,11 +68,15 @@ from slipmpc.data.dataset import (
     trial_name,
 )
 from slipmpc.result_files import create_partial, file_kind
-from slipmpc.sim.env import EnvConfig, EnvError, SlipEnv
+from slipmpc.sim.env import EnvConfig, EnvError, SlipEnv, check_clearance
 from slipmpc.sim.gripper import ConstantForceGripper
 from slipmpc.sim.objects import ObjectSpec, check_holdable
 from slipmpc.sim.randomise import Randomisation, TrialEffects
-from slipmpc.sim.trajectories import random_smooth_motion, random_trapezoid_motion
+from slipmpc.sim.trajectories import (
+    WORKSPACE,
+    random_smooth_motion,
+    random_trapezoid_motion,
+)
 from slipmpc.sweep import Backend, run_tasks
 
 START_BOX = ((0.3, 0.55), (-0.35, 0.35), (0.3, 0.4))  # m
@@ -491,6 +496,7 @@ def collect(
     except ValueError as exc:  # the randomisation's ranges
         raise CollectError(str(exc)) from None
     check_holdable(objs)  # at once, not after 40 draws of each of its trials
+    _check_fits_draws(objs, cfg)
     given = Path(out)
     if given.suffix.lower() not in (".h5", ".hdf5"):
         raise CollectError(f"output must end in .h5 or .hdf5, got {str(given)!r}")
@@ -506,6 +512,22 @@ def collect(
     _check_out(path, given)
     with writer_lock(path):
         return _collect(plans, path, objs, seed, workers, cfg, progress, t0, randomise, backend)
+
+
+def _check_fits_draws(objs: Sequence[ObjectSpec], cfg: EnvConfig) -> None:
+    """Refuse an object too tall for every draw (the highest start would still hang it into
+    the table it is picked from), before the first trial instead of after its 40 draws."""
+    highest_start = [float(np.mean(START_BOX[0])), float(np.mean(START_BOX[1])), START_BOX[2][1]]
+    highest_goal = [float(np.mean(WORKSPACE[0])), float(np.mean(WORKSPACE[1])), WORKSPACE[2][1]]
+    for obj in objs:
+        try:
+            check_clearance(obj, highest_start, highest_goal, cfg)
+        except EnvError as exc:
+            raise CollectError(
+                f"{obj.name} cannot be collected: the trials start at heights up to "
+                f"{START_BOX[2][1]} m and end at heights up to {WORKSPACE[2][1]} m, and at the "
+                f"highest {exc}"
+            ) from None
 
 
 def _differences(old: Any, new: Any, where: str = "") -> str:

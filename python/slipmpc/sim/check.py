@@ -32,7 +32,7 @@ from tqdm import tqdm
 
 from slipmpc.contract import MAX_JOINT_SPEED, SLIP_THRESHOLD_DEG
 from slipmpc.result_files import save_figure, write_json
-from slipmpc.sim.env import EnvConfig, SlipEnv
+from slipmpc.sim.env import EnvConfig, EnvError, SlipEnv, check_clearance
 from slipmpc.sim.gripper import GripperParams, LaggedForceGripper
 from slipmpc.sim.objects import ALL_OBJECTS, ObjectSpec, check_holdable, get_object
 from slipmpc.sim.tactile import split_frame
@@ -112,7 +112,7 @@ def incipient_slip(rate: float, obj: str = HELD_OBJECT, seconds: float = 3.0) ->
 def motion_lead_times(objects: Sequence[ObjectSpec], progress: bool = True) -> dict[str, Any]:
     """Lead time from the first sliding taxels to 6° in every built-in trial that turns past 6°
     (10 ms observations), and the share of trials that do."""
-    env = SlipEnv(EnvConfig(control_period=FINE_PERIOD))
+    env = SlipEnv(EnvConfig(control_period=FINE_PERIOD))  # run() checks its poses with this
     rows: list[dict[str, Any]] = []
     conds = [
         (o, mo, p, pose) for pose in POSE_SETS for o in objects for mo in MOTIONS for p in PROFILES
@@ -359,6 +359,15 @@ def run(
     catalogue names or specs (user objects) of the lead-time runs."""
     specs = [o if isinstance(o, ObjectSpec) else get_object(o) for o in objects]  # fail now
     check_holdable(specs)  # an object no grasp holds would drop, and count as never slipping
+    lead_config = EnvConfig(control_period=FINE_PERIOD)
+    for spec in specs:  # now, not after the checks that come before the lead times
+        for pose, (start, goal) in POSE_SETS.items():
+            try:
+                check_clearance(spec, start, goal, lead_config)
+            except EnvError as exc:
+                raise EnvError(
+                    f"{spec.name} does not fit the lead times' {pose} poses: {exc}"
+                ) from None
     out.mkdir(parents=True, exist_ok=True)
     result: dict[str, Any] = {
         "mujoco_version": mujoco.__version__,
