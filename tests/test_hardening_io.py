@@ -444,10 +444,12 @@ def test_an_object_too_tall_for_the_poses_is_refused_before_any_trial(
     assert main(argv) == 2
     line = one_line_error(capsys.readouterr().err, "collect")
     assert "Tower cannot be collected: the trials start at heights up to 0.4 m" in line
-    assert why in line and "at least 0.42 m high" in line
+    assert why in line
+    assert "at least 0.42 m high" in line
     assert main(["sim-check", "--out", str(tmp_path / "c"), "--objects", str(toml)]) == 2
     line = one_line_error(capsys.readouterr().err, "sim-check")
-    assert "Tower does not fit the lead times' default poses" in line and why in line
+    assert "Tower does not fit the lead times' default poses" in line
+    assert why in line
     assert sorted(p.name for p in tmp_path.iterdir()) == ["tower.toml"]  # nothing written
 
 
