@@ -134,9 +134,16 @@ def name_list(text: str, flag: str) -> list[str]:
     return items
 
 
-def check_ensemble_flag(ensemble: bool | None, controller: str) -> None:
-    """Refuse ``--ensemble`` / ``--no-ensemble`` (``ensemble`` not None) for a controller other
-    than the proactive one, which alone scores plans (ValueError)."""
-    if ensemble is not None and controller != "proactive":
+def check_proactive_flags(ensemble: bool | None, precision: str | None, controller: str) -> None:
+    """Refuse ``--ensemble`` / ``--no-ensemble`` (``ensemble`` not None) and ``--precision``
+    for a controller other than the proactive one, which alone scores plans with rollouts
+    (ValueError): the others would run as if they had not been given."""
+    if controller == "proactive":
+        return
+    if ensemble is not None:
         flag = "--ensemble" if ensemble else "--no-ensemble"
         raise ValueError(f"{flag} is for the proactive controller, not {controller}")
+    if precision is not None:
+        raise ValueError(
+            f"--precision chooses the proactive controller's rollout graph; {controller} has none"
+        )

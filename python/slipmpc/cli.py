@@ -27,6 +27,7 @@ from slipmpc.arguments import (
     positive_int,
 )
 from slipmpc.arguments import path as arg_path
+from slipmpc.contract import SLIP_THRESHOLD_DEG
 from slipmpc.model_files import DEFAULT_VARIANT, PRECISIONS, VARIANTS
 from slipmpc.result_files import write_json
 
@@ -222,7 +223,7 @@ def _settings(args: argparse.Namespace) -> ControllerSettings:
 
 def _cmd_run(args: argparse.Namespace) -> int:
     """One closed-loop trial with one controller."""
-    from slipmpc.arguments import check_ensemble_flag
+    from slipmpc.arguments import check_proactive_flags
     from slipmpc.control.baselines import SlipDetector
     from slipmpc.control.factory import check_controller, make_controller
     from slipmpc.eval.runner import TrialSpec, motion_label, run_trial
@@ -230,7 +231,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from slipmpc.sim.trajectories import DEFAULT_GOAL, DEFAULT_START
 
     name = check_controller(args.controller)
-    check_ensemble_flag(args.ensemble, name)
+    check_proactive_flags(args.ensemble, args.precision, name)
+    if args.tactile and args.json is None:
+        raise ValueError("--tactile adds the tactile frames to the --json file; give --json FILE")
     if args.video is not None:  # checked before anything runs
         from slipmpc.video import check_video_path
 
@@ -269,8 +272,18 @@ def _cmd_run(args: argparse.Namespace) -> int:
         f"{name} on {spec.object_name}, {motion_label(spec.motion)} {spec.profile}: RTS {m.rts}, "
         f"MOR {m.mor_deg:.2f} deg, DRT {m.drt:.3f}, ROV {m.rov:.4f}, ET {m.et_ms:.2f} ms"
         + (", object DROPPED" if m.dropped else "")
+        + (", object CRUSHED" if m.crushed else "")
         + (f", motion ABORTED: {m.fault}" if m.fault else "")
     )
+    if abs(log.grasp_turn_deg) > SLIP_THRESHOLD_DEG:
+        print(
+            f"warning: {spec.object_name} turned {log.grasp_turn_deg:+.1f} deg in the hand while "
+            f"it was grasped and lifted, past the {SLIP_THRESHOLD_DEG:g} deg that count as slip, "
+            "before the motion started; RTS and MOR count from the motion's start (the gentle "
+            "grasp is set by the object's weight, not by the torque of a centre of mass off the "
+            "pads' centre)",
+            file=sys.stderr,
+        )
     if args.json is not None:
         write_json(args.json, log.to_json(tactile=args.tactile))
         print(f"wrote {args.json}", file=sys.stderr)
@@ -295,10 +308,11 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     what = f"{motion_label(spec.motion)} {spec.profile}"
     print(f"{spec.object_name} carried on {what} by each controller ({wall:.1f} s):\n")
     print(metrics_table(logs))
+    if args.json is not None:  # first: a figure that fails to write keeps the numbers
+        write_json(args.json, {log.controller: log.to_json() for log in logs})
     path = save_demo_plot(logs, args.plot)
     print(f"\nfigure: {path}")
     if args.json is not None:
-        write_json(args.json, {log.controller: log.to_json() for log in logs})
         print(f"json: {args.json}")
     return 0
 
@@ -364,7 +378,11 @@ def _cmd_experiment(args: argparse.Namespace) -> int:
         from slipmpc.eval.videos import VIDEO_DIR
 
         if any((args.out / VIDEO_DIR).glob("*.mp4")):  # never replaced without a word
-            print(f"earlier videos in {args.out / VIDEO_DIR} are replaced", file=sys.stderr)
+            print(
+                f"earlier videos in {args.out / VIDEO_DIR} of the trials this run renders are "
+                "replaced; the others are kept",
+                file=sys.stderr,
+            )
     payload = run_experiment(args.name, cfg)
     md = args.out / f"{args.name.replace('-', '_')}.md"
     if md.is_file():
@@ -523,15 +541,21 @@ def build_parser() -> argparse.ArgumentParser:
         "experiment",
         help="run one of the paper's experiments in simulation",
         description="Run an experiment in parallel over the cores; writes JSON, a markdown "
-        "table and PNG figures into --out. table1: 4 controllers x TM-1/2/3 x 3 profiles on "
-        "the test objects; table2: proactive per object (TM-1 trapezoid); table3: novel start "
-        "and goal; reactive-vs-proactive: TM-1 Domino, ten trials; fig3: acceleration and "
-        "rotation with and without control; tune: baseline and optimiser grids on training "
-        "objects.",
+        "table and PNG figures into --out. table1: 5 controllers (and the projection-only "
+        "ablation) x TM-1/2/3 x 3 profiles on the test objects; table2: proactive per object "
+        "(TM-1 trapezoid); table3: novel start and goal; reactive-vs-proactive: TM-1 Domino, "
+        "ten trials; fig3: acceleration and rotation with and without control; tune: baseline "
+        "and optimiser grids on training objects; robustness: 200 drawn objects, poses and "
+        "motions x 5 controllers.",
     )
     p.add_argument("name", metavar="NAME", choices=EXPERIMENTS, help=" | ".join(EXPERIMENTS))
     p.add_argument("--out", type=arg_path, required=True, help="output directory")
-    p.add_argument("--repeats", type=positive_int, default=None, help="repeats per condition")
+    p.add_argument(
+        "--repeats",
+        type=positive_int,
+        default=None,
+        help="repeats per condition (robustness: the number of draws)",
+    )
     p.add_argument("--workers", type=positive_int, default=os.cpu_count() or 1, help="processes")
     p.add_argument("--objects", default=None, help="override the objects (names, train, test)")
     p.add_argument("--motions", default=None, help="override the motions, e.g. TM-2,TM-3")
@@ -592,7 +616,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``slipmpc`` command; returns the exit status."""
-    ap = build_parser()
+    try:
+        ap = build_parser()  # imports MuJoCo and ONNX Runtime: a second or so
+    except (KeyboardInterrupt, ImportError) as exc:
+        # MuJoCo turns an interrupt during its import into an ImportError
+        if not isinstance(exc, KeyboardInterrupt) and not isinstance(
+            exc.__cause__, KeyboardInterrupt
+        ):
+            raise
+        print("\nslipmpc: interrupted", file=sys.stderr)
+        return 130
     argv = join_negative_positions(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in DELEGATED:  # their own argparse parses the rest (incl. --help)
         command = argv[0]

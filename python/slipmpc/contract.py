@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from slipmpc._core import CONTEXT, HORIZON, STATE_NAMES, TACTILE_DIM, TWIST_DIM
+from slipmpc._core import CONTEXT, HORIZON, MAX_TACTILE, STATE_NAMES, TACTILE_DIM, TWIST_DIM
 
 FINGER = 0
 """The finger whose 48 tactile values the models read (0: the pad on the hand's +y side)."""
@@ -102,6 +102,7 @@ __all__ = [
     "MAX_LINEAR_ACCELERATION",
     "MAX_LINEAR_JERK",
     "MAX_LINEAR_SPEED",
+    "MAX_TACTILE",
     "MHZ2_MAX_FORCE",
     "MHZ2_MIN_FORCE",
     "SLIP_THRESHOLD_DEG",

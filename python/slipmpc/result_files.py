@@ -40,6 +40,7 @@ import json
 import math
 import os
 import secrets
+import shutil
 import stat
 from collections.abc import Sequence
 from pathlib import Path
@@ -178,6 +179,15 @@ def figure_format(path: str | Path) -> str:
             f"figure {str(path)!r}: unknown format {suffix!r}; valid suffixes: "
             f"{', '.join('.' + f for f in FIGURE_FORMATS)} (none: PNG)"
         )
+    if suffix == "pgf":  # matplotlib writes PGF through a TeX program: found out now, not after
+        import matplotlib as mpl
+
+        tex = str(mpl.rcParams["pgf.texsystem"])
+        if shutil.which(tex) is None:
+            raise OutputPathError(
+                f"figure {str(path)!r}: a .pgf figure is written through {tex}, which is not "
+                "installed (Debian: apt-get install texlive-xetex); use .pdf, .svg or .png"
+            )
     return suffix
 
 

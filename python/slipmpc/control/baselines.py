@@ -16,6 +16,7 @@ Slip detection runs ``slip_classifier.onnx`` with onnxruntime from Python
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -25,7 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from slipmpc import model_files as mf
-from slipmpc.contract import MHZ2_MAX_FORCE, MHZ2_MIN_FORCE
+from slipmpc.contract import CONTEXT, MAX_TACTILE, MHZ2_MAX_FORCE, MHZ2_MIN_FORCE, TACTILE_DIM
 
 from .interface import Action, History, StepInfo, TrialInfo
 
@@ -56,8 +57,25 @@ class SlipDetector:
         """The calibrated operating threshold in the model's metadata, else the default 0.5."""
 
     def probability(self, frames: NDArray[np.float32]) -> float:
-        """Slip probability at the newest of ``frames`` [T, 48] (finger 0, N)."""
-        out = mf.run(self._sess, {"tactile": frames[None]})[0]
+        """Slip probability at the newest of ``frames`` [CONTEXT, 48] (finger 0, N).
+
+        Raises:
+            ValueError: another shape, or a value that is not finite or beyond ±MAX_TACTILE
+                (a broken sensor read as "no slip" would hold the grasp as it is).
+        """
+        a = np.asarray(frames, dtype=np.float32)
+        if a.shape != (CONTEXT, TACTILE_DIM):
+            raise ValueError(
+                f"frames must have shape [{CONTEXT}, {TACTILE_DIM}] (the last {CONTEXT} "
+                f"finger-0 frames, N), got {list(a.shape)}"
+            )
+        if not np.isfinite(a).all() or float(np.abs(a).max()) > MAX_TACTILE:
+            bad = np.flatnonzero(~np.isfinite(a) | (np.abs(np.nan_to_num(a)) > MAX_TACTILE))
+            raise ValueError(
+                f"frames must be finite and within ±{MAX_TACTILE:g} N, got {a.flat[bad[0]]} at "
+                f"flat index {bad[0]}"
+            )
+        out = mf.run(self._sess, {"tactile": a[None]})[0]
         return float(out[0, -1])
 
 
@@ -112,12 +130,26 @@ class GripForceConfig:
     max_force: float = MHZ2_MAX_FORCE
 
     def __post_init__(self) -> None:
+        finite = all(
+            not isinstance(v, bool) and isinstance(v, int | float) and math.isfinite(v)
+            for v in (self.force_step, self.release_step, self.min_force, self.max_force)
+        )
+        if not finite:  # an infinite step failed in the gripper at the first detected slip
+            raise ValueError(
+                f"GripForceConfig needs finite numbers for force_step, release_step, min_force "
+                f"and max_force, got {self}"
+            )
         if not (self.force_step > 0.0 and (self.threshold is None or 0.0 < self.threshold < 1.0)):
             raise ValueError(
                 f"GripForceConfig needs force_step > 0 and 0 < threshold < 1, got {self}"
             )
-        if not 0.0 < self.min_force < self.max_force:
-            raise ValueError(f"GripForceConfig needs 0 < min_force < max_force, got {self}")
+        if not MHZ2_MIN_FORCE <= self.min_force < self.max_force <= MHZ2_MAX_FORCE:
+            raise ValueError(
+                f"GripForceConfig needs {MHZ2_MIN_FORCE:g} <= min_force < max_force <= "
+                f"{MHZ2_MAX_FORCE:g} N (the MHZ2 gripper's range), got {self}"
+            )
+        if not isinstance(self.cap_at_safe_force, bool):  # "no" is truthy: it still capped
+            raise ValueError(f"GripForceConfig.cap_at_safe_force must be a bool, got {self}")
         if (
             isinstance(self.release_after, bool)
             or not isinstance(self.release_after, int)

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from slipmpc import model_files as mf
+from slipmpc._core import OptimiserConfig
 
 from .baselines import GripForceConfig, GripForceController, OpenLoopController, SlipDetector
 from .interface import Controller
@@ -58,6 +59,28 @@ class ControllerSettings:
     trajectory: dict[str, Any] = field(default_factory=dict)
     grip: dict[str, Any] = field(default_factory=dict)
 
+    def __post_init__(self) -> None:
+        # Checked here, for every controller: the settings are shared by all of a run's
+        # controllers, and one that does not use a value must not let a wrong one through.
+        if self.variant not in mf.VARIANTS:
+            raise ValueError(f"variant must be one of {list(mf.VARIANTS)}, got {self.variant!r}")
+        if self.precision is not None and self.precision not in mf.PRECISIONS:
+            raise ValueError(
+                f"precision must be one of {list(mf.PRECISIONS)} or None, got {self.precision!r}"
+            )
+        if self.ensemble is not None and not isinstance(self.ensemble, bool):
+            raise ValueError(f"ensemble must be True, False or None, got {self.ensemble!r}")
+        if isinstance(self.threads, bool) or not isinstance(self.threads, int) or self.threads < 1:
+            raise ValueError(f"threads must be a positive integer, got {self.threads!r}")
+        for key, make in (("trajectory", OptimiserConfig), ("grip", GripForceConfig)):
+            value = getattr(self, key)
+            if not isinstance(value, dict):
+                raise ValueError(f"{key} must be a dict of settings, got {value!r}")
+            try:
+                make(**value)
+            except TypeError as exc:  # an unknown key
+                raise ValueError(f"{key} settings: {exc}") from None
+
 
 def check_controller(name: str) -> str:
     """The registry name, or ValueError listing the valid ones."""
@@ -80,8 +103,15 @@ def make_controller(name: str, settings: ControllerSettings | None = None) -> Co
     if key == "open-loop":
         return OpenLoopController()
     if key in ("grip-force", "grip-force-uncapped"):
+        capped = key == "grip-force"
+        if s.grip.get("cap_at_safe_force", capped) != capped:  # the name says which it is
+            raise ValueError(
+                f"{key} is the {'capped' if capped else 'uncapped'} grip-force baseline; for the "
+                f"{'uncapped' if capped else 'capped'} one use "
+                f"{'grip-force-uncapped' if capped else 'grip-force'}, not cap_at_safe_force"
+            )
         detector = SlipDetector(s.models_dir, s.threads, s.variant)
-        grip = {**s.grip, "cap_at_safe_force": key == "grip-force"}
+        grip = {**s.grip, "cap_at_safe_force": capped}
         return GripForceController(detector, GripForceConfig(**grip))
     if key == "proactive":
         core: ProactiveController | ReactiveTrajectoryController = (

@@ -95,8 +95,54 @@ class ExperimentConfig:
     randomise: Randomisation | None = None
     backend: Backend = field(default_factory=Backend)
 
+    def __post_init__(self) -> None:
+        if isinstance(self.out, str):
+            object.__setattr__(self, "out", Path(self.out))
+        if not isinstance(self.out, Path):
+            raise ValueError(f"out must be a path, got {self.out!r}")
+        if not isinstance(self.settings, ControllerSettings):
+            raise ValueError(f"settings must be a ControllerSettings, got {self.settings!r}")
+        for key in ("workers", "repeats"):
+            v = getattr(self, key)
+            # 0 read as "the default" and a negative count wrote empty tables over results
+            if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < 1):
+                raise ValueError(f"{key} must be a positive integer or None, got {v!r}")
+        if isinstance(self.videos, bool) or not isinstance(self.videos, int) or self.videos < 0:
+            raise ValueError(f"videos must be an integer >= 0, got {self.videos!r}")
+        for key in ("objects", "motions", "profiles", "controllers"):
+            v = getattr(self, key)
+            if v is None:
+                continue
+            # a str is a sequence too: "Domino" ran objects "D", "o", "m", ...
+            if isinstance(v, str) or not all(isinstance(x, str) for x in v):
+                raise ValueError(f"{key} must be a sequence of names, got {v!r}")
+            object.__setattr__(self, key, tuple(v))
+        if self.randomise is not None and not isinstance(self.randomise, Randomisation):
+            raise ValueError(f"randomise must be a Randomisation or None, got {self.randomise!r}")
+        if not isinstance(self.backend, Backend):
+            raise ValueError(f"backend must be a Backend, got {self.backend!r}")
 
-def _header(cfg: ExperimentConfig, name: str, wall: float, repeats: int) -> dict[str, Any]:
+
+def _objects_label(objects: Sequence[str]) -> str:
+    """ "Test objects" when they all are (the tables' own), else "Objects"."""
+    return "Test objects" if all(o in TEST_OBJECTS for o in objects) else "Objects"
+
+
+def _controller_configs(results: Sequence[TrialResult]) -> list[dict[str, Any]]:
+    """The settings each controller (and tuning row) ran with, as it reports them (resolved:
+    thresholds, the reactive controller's own defaults), once per controller and tag; the
+    grasp's force is each trial's own (the rows have it)."""
+    seen: dict[tuple[str, str], dict[str, Any]] = {}
+    for r in results:
+        key = (r.job.controller, r.job.tag)
+        if key not in seen:
+            seen[key] = {k: v for k, v in r.config.items() if k != "grip_force"}
+    return [{"controller": c, "tag": t, "config": v} for (c, t), v in seen.items()]
+
+
+def _header(
+    cfg: ExperimentConfig, name: str, wall: float, repeats: int, results: Sequence[TrialResult]
+) -> dict[str, Any]:
     root = mf.models_dir_or_default(cfg.settings.models_dir)
     precision, ensemble = mf.resolve_precision_and_ensemble(
         root, cfg.settings.variant, cfg.settings.precision, cfg.settings.ensemble
@@ -110,8 +156,10 @@ def _header(cfg: ExperimentConfig, name: str, wall: float, repeats: int) -> dict
         "model_variant": cfg.settings.variant or "paper",
         "precision": precision,
         "ensemble": ensemble,
+        # What was asked for (--trajectory-like overrides), then what each controller ran with.
         "trajectory_config": OptimiserConfig(**cfg.settings.trajectory).to_dict(),
         "grip_force_config": asdict(GripForceConfig(**cfg.settings.grip)),
+        "controller_configs": _controller_configs(results),
         "grip_force": "each object's gentle grasp (ObjectSpec.gentle_grip_force)",
         "machine": platform.platform(),
         # Only when used: a run without them writes the keys it always wrote.
@@ -423,10 +471,11 @@ def table1(cfg: ExperimentConfig) -> dict[str, Any]:
     comparisons = _comparisons(results, (*BASELINES, ABLATION))
     md = (
         "# Table 1 (simulation): controllers × task motions × reference trajectories\n\n"
-        f"Test objects {list(objects)}, {repeats} repeats (seeds 0..{repeats - 1}) per "
-        f"object and condition, {len(jobs)} trials, {wall / 60:.1f} min on "
-        f"{cfg.workers or 'all'} workers. Mean ± std over the trials of a condition; Mean "
-        f"rows: mean ± std over the {len(motions) * len(profiles)} condition means.\n\n"
+        f"{_objects_label(objects)} {list(objects)}, {repeats} repeats "
+        f"(seeds 0..{repeats - 1}) per object and condition, {len(jobs)} trials, "
+        f"{wall / 60:.1f} min on {cfg.workers or 'all'} workers. Mean ± std over the trials of "
+        f"a condition; Mean rows: mean ± std over the {len(motions) * len(profiles)} "
+        "condition means.\n\n"
         + md_table
         + "\n## Paired differences (proactive − baseline, same trials)\n\n"
         + _paired_md(comparisons)
@@ -434,7 +483,7 @@ def table1(cfg: ExperimentConfig) -> dict[str, Any]:
         + md_targets
     )
     payload = {
-        **_header(cfg, "table1", wall, repeats),
+        **_header(cfg, "table1", wall, repeats, results),
         "objects": list(objects),
         "aggregate": agg,
         "paired": comparisons,
@@ -465,7 +514,7 @@ def table3(cfg: ExperimentConfig) -> dict[str, Any]:
     comparisons = _comparisons(results, BASELINES)
     md = (
         "# Table 3 (simulation): novel start (0.3, 0.4, 0.3) → goal (0.15, −0.2, 0.3)\n\n"
-        f"Test objects {list(objects)}, {repeats} repeats, {len(jobs)} trials, "
+        f"{_objects_label(objects)} {list(objects)}, {repeats} repeats, {len(jobs)} trials, "
         f"{wall / 60:.1f} min.\n\n"
         + md_table
         + "\n## Paired differences (proactive − baseline, same trials)\n\n"
@@ -474,7 +523,7 @@ def table3(cfg: ExperimentConfig) -> dict[str, Any]:
         + md_targets
     )
     payload = {
-        **_header(cfg, "table3", wall, repeats),
+        **_header(cfg, "table3", wall, repeats, results),
         "start": NOVEL_START,
         "goal": NOVEL_GOAL,
         "aggregate": agg,
@@ -571,7 +620,7 @@ def table2(cfg: ExperimentConfig) -> dict[str, Any]:
         + "\n"
     )
     payload = {
-        **_header(cfg, "table2", wall, repeats),
+        **_header(cfg, "table2", wall, repeats, results),
         "aggregate": per_obj,
         "trials": _rows(results),
     }
@@ -614,7 +663,7 @@ def reactive_vs_proactive(cfg: ExperimentConfig) -> dict[str, Any]:
         f"MOR reduction {mor_text} (paper 35 %).\n"
     )
     payload = {
-        **_header(cfg, "reactive-vs-proactive", wall, repeats),
+        **_header(cfg, "reactive-vs-proactive", wall, repeats, results),
         "aggregate": agg,
         "rts_reduction": r_rts,
         "mor_reduction": r_mor,
@@ -655,7 +704,7 @@ def fig3(cfg: ExperimentConfig) -> dict[str, Any]:
         "![fig3](fig3.png)\n\n" + "\n".join(lines) + "\n"
     )
     payload = {
-        **_header(cfg, "fig3", wall, repeats),
+        **_header(cfg, "fig3", wall, repeats, results),
         "aggregate": agg,
         "trials": [{**r.row(), "series": r.series} for r in results],
     }
@@ -798,6 +847,11 @@ def tune(cfg: ExperimentConfig) -> dict[str, Any]:
     bad = [o for o in objects if o in TEST_OBJECTS]
     if bad:
         raise ValueError(f"tuning must not use test objects, got {bad}")
+    if cfg.settings.ensemble is not None:  # the grid's rows would override it, half of them
+        raise ValueError(
+            "tune scores the proactive controller both with and without the slip ensemble (its "
+            "grid sets it per row); it takes no --ensemble / --no-ensemble"
+        )
     grid: list[tuple[str, dict[str, Any]]] = []
     for fs in GRIP_GRID["force_step"]:
         for th in GRIP_GRID["threshold"]:
@@ -826,6 +880,10 @@ def tune(cfg: ExperimentConfig) -> dict[str, Any]:
     ablation = [("proactive", {"ensemble": False, "trajectory": {"threshold": PROJECTION_ONLY}})]
     grid += ablation
     if cfg.controllers is not None:
+        tuned = sorted({c for c, _ in grid})
+        untuned = [c for c in cfg.controllers if c not in tuned]
+        if untuned:  # it ran open loop alone and reported that as the best setting
+            raise ValueError(f"tune has no grid for {untuned}; it tunes {tuned}")
         grid = [(c, ov) for c, ov in grid if c in cfg.controllers]
     jobs = []
     for c, ov in grid:
@@ -894,7 +952,7 @@ def tune(cfg: ExperimentConfig) -> dict[str, Any]:
                 f"{e['mor_deg']:.2f} | {e['drt']:.2f} | {e['et_ms']:.2f} | {e['overrun']:.2f} |"
             )
     payload = {
-        **_header(cfg, "tune", wall, repeats),
+        **_header(cfg, "tune", wall, repeats, results),
         "objects": list(objects),
         "grid": table,
         "best": best,
@@ -909,36 +967,87 @@ ROBUSTNESS_DRAWS = 200
 controller."""
 
 
+#: Most robustness draws one call makes (a draw runs a grasp: ~0.1 s each).
+MAX_ROBUSTNESS_DRAWS = 100_000
+
+
 def robustness_draws(n: int, seed: int = 0, ranges: ObjectRanges | None = None) -> list[TrialSpec]:
     """``n`` feasible trials: an object drawn from ``ranges`` (wider than the catalogue), a
-    start/goal pair in the workspace, a motion and a profile; a draw the arm cannot execute or
-    whose object the gentle grasp cannot lift is drawn again (deterministically)."""
+    start/goal pair in the workspace, a motion and a profile. A draw the arm cannot execute or
+    whose object the gentle grasp cannot lift is drawn again (deterministically). A draw whose
+    object turns past the slip threshold in the hand while it is grasped and lifted (a centre
+    of mass off the pads' centre in a grasp set by its weight), before any controller acts, is
+    no test of a controller either: it is replaced in its place (its name and seed) by a draw
+    from a second stream, so that the other draws are the same with or without the rule.
+
+    Raises:
+        ValueError: ``n``, ``seed`` or ``ranges`` out of their domain, or no feasible draw in
+            20 tries per draw (the message gives the last reasons).
+    """
+    from slipmpc.contract import SLIP_THRESHOLD_DEG
     from slipmpc.sim.env import EnvError, SlipEnv, check_clearance
     from slipmpc.sim.objects import hold_error
 
-    ranges = ranges or ObjectRanges()
+    if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= MAX_ROBUSTNESS_DRAWS:
+        raise ValueError(f"n must be an integer in [1, {MAX_ROBUSTNESS_DRAWS:,}], got {n!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**32:
+        raise ValueError(f"seed must be an integer in [0, 2**32), got {seed!r}")
+    if ranges is None:
+        ranges = ObjectRanges()
+    elif not isinstance(ranges, ObjectRanges):
+        raise ValueError(f"ranges must be an ObjectRanges, got {type(ranges).__name__}")
     env = SlipEnv()
-    specs: list[TrialSpec] = []
-    i = 0
-    while len(specs) < n:
-        rng = np.random.default_rng(np.random.SeedSequence([seed, i]))
-        i += 1
-        if i > 20 * n:
-            raise RuntimeError(f"only {len(specs)} of {n} draws were feasible in {i} tries")
-        obj = ranges.draw(rng, f"R{len(specs):03d}")
+    why: list[str] = []
+
+    def draw(entropy: list[int], k: int) -> tuple[TrialSpec, float] | None:
+        """Draw ``k`` from its generator: the trial and its grasp's turn, or None (unfit)."""
+        rng = np.random.default_rng(np.random.SeedSequence(entropy))
+        obj = ranges.draw(rng, f"R{k:03d}")
         start, goal = random_pose_pair(rng)
         motion = str(rng.choice(MOTIONS))
         profile = str(rng.choice(PROFILES))
-        spec = TrialSpec(obj, motion, profile, start=start, goal=goal, seed=len(specs))
-        if hold_error(obj):  # two pads cannot hold it within its safe force
-            continue
+        spec = TrialSpec(obj, motion, profile, start=start, goal=goal, seed=k)
+        reason = hold_error(obj)  # two pads cannot hold it within its safe force
+        if reason:
+            why.append(reason)
+            return None
         try:
             check_clearance(obj, start, goal, env.config)
             obs = env.reset(obj, motion, profile, start=start, goal=goal)
-        except (EnvError, RuntimeError):  # beyond the arm, or a pose out of reach
-            continue
-        if obs.done:  # the grasp could not hold it
-            continue
+        except (EnvError, RuntimeError) as exc:  # beyond the arm, or a pose out of reach
+            why.append(str(exc))
+            return None
+        if obs.done:
+            why.append("the grasp could not hold it")
+            return None
+        return spec, env.grasp_turn_deg
+
+    specs: list[TrialSpec] = []
+    tries = spare = 0
+
+    def check_budget() -> None:
+        if tries + spare >= 20 * n:
+            raise ValueError(
+                f"only {len(specs)} of {n} draws were feasible in {tries + spare} tries; the "
+                f"last reasons: {why[-3:]}"
+            )
+
+    while len(specs) < n:
+        k = len(specs)
+        got = None
+        while got is None:
+            check_budget()
+            got = draw([seed, tries], k)
+            tries += 1
+        spec, turn = got
+        while abs(turn) > SLIP_THRESHOLD_DEG:  # it slipped in the grasp: replace it in place
+            why.append(f"it turned {turn:+.1f} deg in the hand during the grasp")
+            check_budget()
+            # [seed, spare, 1] is never one of the main stream's [seed, i] (zero-padded alike)
+            again = draw([seed, spare, 1], k)
+            spare += 1
+            if again is not None:
+                spec, turn = again
         specs.append(spec)
     return specs
 
@@ -1008,10 +1117,14 @@ def robustness(cfg: ExperimentConfig) -> dict[str, Any]:
         + _paired_md(comparisons)
         + f"\nDraws where proactive's RTS is above open loop's: {len(worse)} of {n}"
         + (f" ({', '.join(specs[i].object_name for i in worse)})" if worse else "")
-        + f"; proactive's mean RTS is {share:.0%} of open loop's.\n"
+        + (
+            f"; proactive's mean RTS is {share:.0%} of open loop's.\n"
+            if ol
+            else "; open loop does not slip in any draw (no ratio to it).\n"
+        )
     )
     payload = {
-        **_header(cfg, "robustness", wall, 1),
+        **_header(cfg, "robustness", wall, 1, results),
         "draws": n,
         "object_ranges": ranges.to_dict(),
         "aggregate": agg,

@@ -27,7 +27,7 @@ from slipmpc.contract import HORIZON, MAX_ANGULAR_SPEED, MAX_LINEAR_SPEED, Obser
 from slipmpc.control.baselines import SlipDetector
 from slipmpc.control.interface import Controller, History, StepInfo, TrialInfo
 from slipmpc.control.reference import motion_steps
-from slipmpc.sim.env import SlipEnv, check_clearance
+from slipmpc.sim.env import GraspError, SlipEnv, check_clearance
 from slipmpc.sim.objects import ObjectSpec, check_holdable, get_object
 from slipmpc.sim.randomise import TrialEffects
 from slipmpc.sim.trajectories import (
@@ -201,6 +201,9 @@ class TrialLog:
         steps: control steps of the whole reference.
         metrics: the trial's :class:`TrialMetrics`.
         controller_config: the controller's settings.
+        grasp_turn_deg: how far the object turned in the hand during the grasp, before the
+            motion (degrees; :attr:`SlipEnv.grasp_turn_deg`); ``rotation_deg`` counts from
+            after it.
     """
 
     controller: str
@@ -232,6 +235,7 @@ class TrialLog:
     steps: int
     metrics: TrialMetrics
     controller_config: dict[str, Any] = field(default_factory=dict)
+    grasp_turn_deg: float = 0.0
 
     SERIES: ClassVar[tuple[str, ...]] = (
         "time",
@@ -260,12 +264,14 @@ class TrialLog:
 
     def to_json(self, tactile: bool = False) -> dict[str, Any]:
         """Metrics at the top level (``rts``, ``mor_deg``, ``drt``, ``rov``, ``et_ms``, ...),
-        then ``controller``, ``trial``, ``config`` and ``series`` (lists; NaN → null)."""
+        then ``controller``, ``grasp_turn_deg``, ``trial``, ``config`` and ``series`` (lists;
+        NaN → null)."""
         names = self.SERIES + (("tactile",) if tactile else ())
         series = {n: _jsonable(getattr(self, n)) for n in names}
         return {
             **self.metrics.to_dict(),
             "controller": self.controller,
+            "grasp_turn_deg": self.grasp_turn_deg,
             "trial": self.spec.to_dict(),
             "config": self.controller_config,
             "series": series,
@@ -313,6 +319,7 @@ def run_trial(
     Raises:
         ValueError: unknown object/motion/profile or malformed pose (messages list what is
             allowed); the environment's errors for a twist over the Panda's limits.
+        GraspError: the object fell from the grasp before the motion started.
     """
     check_holdable([spec.object_spec])  # before the grasp: a message, not a drop at step 0
     check_clearance(spec.object_spec, spec.start, spec.goal, env.config)
@@ -335,6 +342,12 @@ def run_trial(
         sensor=fx.sensor,
         latency=fx.latency,
     )
+    if obs.dropped:  # before any step: no controller could have acted on it
+        raise GraspError(
+            f"the grasp did not hold {spec.object_name}: it fell from the pads ({force:.3g} N "
+            "per finger) while it was grasped and lifted, before the motion started (a grasp "
+            "with little margin over the object's weight loses it to the lift's acceleration)"
+        )
     reference = env.reference
     n = len(reference) + finish
     controller.reset(
@@ -454,6 +467,7 @@ def run_trial(
         steps=n,
         metrics=metrics,
         controller_config=config,
+        grasp_turn_deg=env.grasp_turn_deg,
         **arrays,
     )
 

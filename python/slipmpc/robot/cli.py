@@ -158,7 +158,7 @@ def _replay_notes(replay: Any, object_name: str, steps: int, dt: float) -> list[
 
 def run_command(args: argparse.Namespace) -> int:
     """The ``robot`` subcommand (see :func:`register`)."""
-    from slipmpc.arguments import check_ensemble_flag
+    from slipmpc.arguments import check_proactive_flags
     from slipmpc.control.baselines import SlipDetector
     from slipmpc.control.factory import ControllerSettings, check_controller, make_controller
     from slipmpc.eval.runner import TrialSpec, motion_label
@@ -225,7 +225,7 @@ def run_command(args: argparse.Namespace) -> int:
         for note in _replay_notes(tactile, spec.object_name, len(task.reference), task.dt):
             print(f"note: {note}", file=sys.stderr)
     models = None if args.models_dir is None else str(args.models_dir)
-    check_ensemble_flag(args.ensemble, name)
+    check_proactive_flags(args.ensemble, args.precision, name)
     settings = ControllerSettings(
         models_dir=models,
         variant=args.variant,

@@ -75,6 +75,11 @@ class EnvError(ValueError):
     """Invalid argument to the environment (bad shape, non-finite value, unknown name)."""
 
 
+class GraspError(EnvError):
+    """The grasp lost the object before the motion started: a trial would have nothing to
+    measure."""
+
+
 #: Smallest physics step :class:`EnvConfig` takes, s.
 MIN_TIMESTEP = 1e-4
 
@@ -296,6 +301,7 @@ class SlipEnv:
         self._rel_rot0 = np.eye(3)  # object-in-hand orientation at the start of the motion
         self._rel_pos0 = np.zeros(3)  # object-in-hand position (m) at the start of the motion
         self._elastic0 = 0.0  # the skin's elastic turn (degrees) at the start of the motion
+        self._grasp_turn_deg = 0.0  # the object's turn in the hand during the grasp (degrees)
         self._taxel_geoms: dict[int, tuple[int, int]] | None = None
 
     # ------------------------------------------------------------------ setup
@@ -529,6 +535,8 @@ class SlipEnv:
             m.geom_contype[self._table] = 1
             m.geom_conaffinity[self._table] = 1
             mujoco.mj_forward(m, d)
+            r_h, r_o, _, _ = self._poses()
+            rel_placed = r_h.T @ r_o  # the object in the hand's axes as it is placed
             self._ctrl.reset()
             d.ctrl[14:] = 0.0
 
@@ -582,6 +590,8 @@ class SlipEnv:
             self._rel_rot0 = r_h.T @ r_o
             self._rel_pos0 = r_h.T @ (p_o - p_h)
             self._elastic0 = self.elastic_turn_deg()
+            turn = self._rel_rot0 @ rel_placed.T
+            self._grasp_turn_deg = math.degrees(math.atan2(turn[0, 2], turn[2, 2]))
             # A grasp that failed (object not between the pads) ends the trial at once.
             _, normal = split_frame(self._tactile.read_clean(d.sensordata, r_h))
             if float(normal.sum(axis=1).min()) < 0.2 * self.gripper.force:
@@ -757,6 +767,15 @@ class SlipEnv:
             if f6[0] > 1e-6 and math.hypot(f6[1], f6[2]) >= ratio * mu * f6[0]:
                 out[taxel] = True
         return out
+
+    @property
+    def grasp_turn_deg(self) -> float:
+        """How far the object turned in the hand during the last :meth:`reset`'s grasp (close,
+        lift, settle), degrees about the grip axis, signed as ``rotation_deg``. The trial's
+        rotation counts from the motion's start, after it: an object whose centre of mass lies
+        off the pads' centre can pivot in a gentle grasp as it is lifted (the gentle grasp is
+        set by its weight, not by that torque)."""
+        return self._grasp_turn_deg
 
     def elastic_turn_deg(self) -> float:
         """The skin's elastic turn about the grip axis (degrees): the rotation that best explains

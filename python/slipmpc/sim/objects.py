@@ -131,7 +131,7 @@ class ObjectSpec:
             )
         if max(size) > 0.4:
             raise ObjectSpecError(f"{self.name}: size {size} exceeds 0.4 m in some axis")
-        mass = _finite(self.name, "mass", self.mass)
+        mass = _finite(self.name, "mass", self.mass, "in [0.01, 2.0] kg")
         if not 0.01 <= mass <= 2.0:
             raise ObjectSpecError(f"{self.name}: mass = {mass} kg must lie in [0.01, 2.0] kg")
         object.__setattr__(self, "mass", mass)
@@ -141,12 +141,17 @@ class ObjectSpec:
                     f"{self.name}: com_offset[{axis}] = {c} m must stay inside the box "
                     f"(|offset| <= 0.45 * size[{axis}] = {0.45 * s:.4f} m)"
                 )
-        mu = _finite(self.name, "friction", self.friction)
+        mu = _finite(self.name, "friction", self.friction, "in [0.05, 2.0]")
         if not 0.05 <= mu <= 2.0:
             raise ObjectSpecError(f"{self.name}: friction = {mu} must lie in [0.05, 2.0]")
         object.__setattr__(self, "friction", mu)
         if self.safe_force is not None:
-            f = _finite(self.name, "safe_force", self.safe_force)
+            f = _finite(
+                self.name,
+                "safe_force",
+                self.safe_force,
+                f"in [{SAFE_FORCE_RANGE[0]}, {SAFE_FORCE_RANGE[1]}] N",
+            )
             lo, hi = SAFE_FORCE_RANGE
             if not lo <= f <= hi:
                 raise ObjectSpecError(
@@ -174,8 +179,9 @@ class ObjectSpec:
     def inertia(self) -> tuple[float, float, float]:
         """Principal moments of inertia (kg m²) of the box about its centre of mass.
 
-        A uniform box about its centre, moved to the centre of mass (parallel axis theorem
-        with the offset), approximating a packet whose contents have settled.
+        A uniform box's moments about its centre, shrunk the further the centre of mass lies
+        off the centre (``max(0.2, 1 - 2 |offset / size|)``): contents that have settled to
+        one side are more compact than a uniform fill, so they resist turning less.
         """
         x, y, z = self.size
         m = self.mass
@@ -242,15 +248,17 @@ class ObjectSpec:
         )
 
 
-def _finite(name: str, key: str, value: Any) -> float:
+def _finite(name: str, key: str, value: Any, allowed: str = "") -> float:
+    """``value`` as a float; ``allowed`` (e.g. "in [0.01, 2.0] kg") completes the messages."""
+    what = f"a finite number {allowed}".rstrip()
     if not is_real(value):
-        raise ObjectSpecError(f"{name}: {key} must be a number, got {value!r}")
+        raise ObjectSpecError(f"{name}: {key} must be {what}, got {value!r}")
     try:
         v = float(value)
     except OverflowError:  # an integer beyond the float range (TOML integers are unbounded)
         v = math.inf
     if not math.isfinite(v):
-        raise ObjectSpecError(f"{name}: {key} must be finite, got {v}")
+        raise ObjectSpecError(f"{name}: {key} must be {what}, got {v}")
     return v
 
 

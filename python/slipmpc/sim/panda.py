@@ -125,6 +125,10 @@ def _finger_xml(finger: int, pad: PadConfig) -> str:
 </body>"""
 
 
+#: Half the side of the table objects are picked from (m), unless an object needs more.
+TABLE_HALF_SIZE = 0.12
+
+
 def build_mjcf(obj: ObjectSpec, timestep: float = 0.002, pad: PadConfig | None = None) -> str:
     """MJCF text of the Panda + gripper + tactile pads + ``obj`` (free box) + table.
 
@@ -155,6 +159,9 @@ def build_mjcf(obj: ObjectSpec, timestep: float = 0.002, pad: PadConfig | None =
 </body>"""
     arm = "\n".join(chain) + hand + "\n</body>" * len(chain)
     sx, sy, sz = (s / 2 for s in obj.size)
+    # The table the object is picked from holds its footprint at any yaw (a long object's
+    # centre of mass overhung a fixed table, and it tipped off before the fingers closed).
+    table = max(TABLE_HALF_SIZE, math.hypot(sx, sy) + 0.03)
     ixx, iyy, izz = obj.inertia()
     cx, cy, cz = obj.com_offset
     mu = obj.friction
@@ -203,7 +210,7 @@ def build_mjcf(obj: ObjectSpec, timestep: float = 0.002, pad: PadConfig | None =
   <light pos="0 0 2" dir="0 0 -1"/>
   <geom name="floor" type="plane" size="2 2 0.1" contype="1" conaffinity="1" rgba="0.6 0.6 0.6 1"/>
   <body name="table" mocap="true" pos="0.4 -0.3 0.1">
-    <geom name="table" type="box" size="0.12 0.12 0.01" contype="1" conaffinity="1"
+    <geom name="table" type="box" size="{table:.6g} {table:.6g} 0.01" contype="1" conaffinity="1"
           rgba="0.5 0.35 0.2 1"/>
   </body>
   <body name="link0" gravcomp="1">

@@ -75,8 +75,10 @@ class ObjectRanges:
         width: m, along the grip axis (y).
         height: m (z).
         mass: kg.
-        com_x: m, centre-of-mass offset along x from the box centre.
-        com_z: m, along z (negative: contents settled low).
+        com_x: m, centre-of-mass offset along x from the box centre, clipped per draw to
+            ±0.4 × the drawn length (the centre of mass stays inside the box whatever the
+            length drawn with it).
+        com_z: m, along z (negative: contents settled low), clipped to ±0.4 × the height.
         friction: μ of the pads on the packet.
         safe_force: N per finger.
 
@@ -109,7 +111,7 @@ class ObjectRanges:
         )
 
     def draw(self, rng: np.random.Generator, name: str) -> ObjectSpec:
-        """One box from the ranges (its COM kept inside the box)."""
+        """One box from the ranges (its COM clipped to ±0.4 × its edge: inside the box)."""
         size = (
             float(rng.uniform(*self.length)),
             float(rng.uniform(*self.width)),

@@ -149,6 +149,9 @@ class TactileConfig:
         offset_std: σ of the per-trial constant offset per channel, N.
         sample_rate: Hz, the sensor's sampling rate (uSkin: about 100 Hz).
         latency: s, the least age of the sample a frame holds (transport and processing).
+            A frame never holds a sample from before its own control period: a latency or
+            sample interval longer than the period is cut to it (with 10 ms periods, as
+            ``slipmpc sim-check`` observes, the default 10 ms holds the period's first state).
     """
 
     pad: PadConfig = field(default_factory=PadConfig)
