@@ -252,3 +252,24 @@ def test_an_experiment_records_what_each_controller_ran_with(tmp_path: Path) -> 
     assert proactive["threshold"] is not None
     stored = json.loads((tmp_path / "reactive_vs_proactive.json").read_text())
     assert stored["controller_configs"] == payload["controller_configs"]
+
+
+@pytest.mark.parametrize("during_import", [False, True])
+def test_ctrl_c_while_the_cli_starts_is_an_interrupt_not_a_traceback(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], during_import: bool
+) -> None:
+    # build_parser imports MuJoCo and ONNX Runtime outside main's handlers: a Ctrl-C in that
+    # second was a traceback, or MuJoCo's "ImportError: initialization failed".
+    import slipmpc.cli
+
+    def interrupted() -> None:
+        if not during_import:
+            raise KeyboardInterrupt
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as exc:
+            raise ImportError("initialization failed") from exc
+
+    monkeypatch.setattr(slipmpc.cli, "build_parser", interrupted)
+    assert main(["run", "--object", "Domino", "--controller", "open-loop"]) == 130
+    assert capsys.readouterr().err.strip() == "slipmpc: interrupted"

@@ -42,7 +42,8 @@ Handler = Callable[[argparse.Namespace], int]
 
 class Terminated(KeyboardInterrupt):
     """SIGTERM, raised where the program is, so that it stops as on Ctrl-C: queued work
-    cancelled, workers stopped, finished work kept."""
+    cancelled, workers stopped, earlier results left as they were (``collect`` also keeps its
+    finished trials for a resume; an experiment's trials are lost with it)."""
 
 
 def _interrupt_status(exc: KeyboardInterrupt) -> int:
