@@ -273,3 +273,15 @@ def test_ctrl_c_while_the_cli_starts_is_an_interrupt_not_a_traceback(
     monkeypatch.setattr(slipmpc.cli, "build_parser", interrupted)
     assert main(["run", "--object", "Domino", "--controller", "open-loop"]) == 130
     assert capsys.readouterr().err.strip() == "slipmpc: interrupted"
+
+
+def test_the_gym_env_reports_the_grasp_turn() -> None:
+    from slipmpc.gym import CarryEnv
+
+    env = CarryEnv(objects=[OFF_CENTRE])
+    _, info = env.reset(seed=0)
+    assert info["grasp_turn_deg"] == pytest.approx(env.unwrapped.sim.grasp_turn_deg)
+    assert abs(info["grasp_turn_deg"]) > 20.0
+    _, _, _, _, info = env.step(np.zeros(6, np.float32))
+    assert info["grasp_turn_deg"] == pytest.approx(env.unwrapped.sim.grasp_turn_deg)
+    env.close()

@@ -424,6 +424,8 @@ class CarryEnv(gym.Env[dict[str, Any], NDArray[Any]]):
             "motion": motion,
             "profile": profile,
             "sensor_seed": sensor_seed,
+            # the object's turn in the hand while it was grasped; rotation_deg counts after it
+            "grasp_turn_deg": self.sim.grasp_turn_deg,
         }
         return self._observation(), self._info(obs, np.zeros(6), arrived=False)
 
