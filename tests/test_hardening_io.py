@@ -507,7 +507,7 @@ def test_an_object_file_that_is_a_fifo_is_refused_not_waited_on(tmp_path: Path) 
         ('name = "Tea\\nParty"', "must be printable text"),
         (f'name = "{"T" * 101}"', "of at most 100 characters"),
         # an integer beyond the float range: OverflowError with a traceback
-        ("mass = 1" + "0" * 400, "mass must be finite"),
+        ("mass = 1" + "0" * 400, "mass must be a finite number in [0.01, 2.0] kg, got inf"),
         (b"name = '\xff'", "not UTF-8 text"),
         ("a = " + "[" * 2000 + "]" * 2000, "not valid TOML"),
         ("name = 'x'\n" + "# pad\n" * 200_000, "larger than 1048576 bytes"),

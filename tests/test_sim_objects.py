@@ -135,7 +135,10 @@ def test_toml_single_and_many(tmp_path: Path) -> None:
         ('name = "X"\nsize = [0.08, 0.05]\nmass = 0.2\n', "exactly 3 entries"),
         ('name = "X"\nsize = [0.08, 0.12, 0.15]\nmass = 0.2\n', "fit the gripper"),
         ('name = "X"\nsize = [0.08, 0.05, 0.15]\nmass = nan\n', "finite"),
-        ('name = "X"\nsize = [0.08, 0.05, 0.15]\nmass = "heavy"\n', "must be a number"),
+        (
+            'name = "X"\nsize = [0.08, 0.05, 0.15]\nmass = "heavy"\n',
+            r"mass must be a finite number in \[0.01, 2.0\] kg, got 'heavy'",
+        ),
         ('name = "X"\nsize = [0.08, 0.05, 0.15]\nmass = 0.2\nfriction = 5.0\n', "friction"),
         (
             'name = "X"\nsize = [0.08, 0.05, 0.15]\nmass = 0.2\ncom_offset = [0, 0, 0.2]\n',
@@ -145,7 +148,10 @@ def test_toml_single_and_many(tmp_path: Path) -> None:
             'name = "X"\nsize = [0.08, 0.05, 0.15]\nmass = 0.2\nsafe_force = 100.0\n',
             r"safe_force = 100.0 N must lie in \[5.0, 60.0\] N",
         ),
-        ('name = "X"\nsize = [0.08, 0.05, 0.15]\nmass = 0.2\nsafe_force = "soft"\n', "a number"),
+        (
+            'name = "X"\nsize = [0.08, 0.05, 0.15]\nmass = 0.2\nsafe_force = "soft"\n',
+            r"safe_force must be a finite number in \[\d",
+        ),
         ("name = \n", "not valid TOML"),
         ('[[object]]\nname = "A"\nsize = [0.08, 0.05, 0.15]\nmass = 0.2\n[x]\n', "no other"),
     ],
