@@ -95,6 +95,10 @@ def test_robustness_draws_replace_a_turned_grasp_in_place(monkeypatch: pytest.Mo
     differ = [a.object_name for a, b in zip(draws, unruled, strict=True) if a != b]
     assert differ == ["R000", "R008", "R011"]
     assert [d.seed for d in draws] == list(range(12))
+    # ... not from the main stream's next draws (drawn again under another name)
+    later = {(s.object_spec.size, s.start) for s in robustness_draws(30, 0)}
+    for i in (0, 8, 11):
+        assert (draws[i].object_spec.size, draws[i].start) not in later
 
 
 @pytest.mark.parametrize(
@@ -218,7 +222,10 @@ def test_a_pgf_figure_without_tex_is_refused_before_the_trial(
         ({"repeats": -1}, "repeats must be a positive integer"),
         ({"workers": 0}, "workers must be a positive integer"),
         ({"videos": -1}, "videos must be an integer >= 0"),
-        ({"objects": "Domino"}, "objects must be a sequence of names, got 'Domino'"),
+        (
+            {"objects": "Domino"},
+            "objects must be a non-empty sequence of names or None, got 'Domino'",
+        ),
         ({"out": 3}, "out must be a path"),
     ],
 )
@@ -233,7 +240,9 @@ def test_tune_refuses_what_its_grid_would_override(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="it takes no --ensemble / --no-ensemble"):
         run_experiment("tune", ExperimentConfig(tmp_path, ControllerSettings(ensemble=False)))
     cfg = ExperimentConfig(tmp_path, controllers=("grip-force-uncapped",))
-    with pytest.raises(ValueError, match=r"tune has no grid for \['grip-force-uncapped'\]"):
+    with pytest.raises(
+        ValueError, match=r"no grid for \['grip-force-uncapped'\]; it tunes .*always"
+    ):
         run_experiment("tune", cfg)
     assert not any(tmp_path.iterdir())
 
@@ -285,3 +294,36 @@ def test_the_gym_env_reports_the_grasp_turn() -> None:
     _, _, _, _, info = env.step(np.zeros(6, np.float32))
     assert info["grasp_turn_deg"] == pytest.approx(env.unwrapped.sim.grasp_turn_deg)
     env.close()
+
+
+def test_a_randomised_world_the_grasp_loses_is_recorded_not_raised() -> None:
+    # An experiment with --randomise stopped at the first such trial, losing every other one:
+    # the robot grasps the nominal object's way, and a heavier, slipperier draw it cannot lift
+    # is an outcome of the randomisation.
+    from dataclasses import replace
+
+    from slipmpc.sim.randomise import TrialEffects
+
+    rice = get_object("Rice")
+    world = replace(rice, mass=rice.mass * 1.2, friction=rice.friction * 0.8)
+    spec = TrialSpec(rice, "tm1", "trapezoid", effects=TrialEffects(object=world))
+    log = run_trial(SlipEnv(), make_controller("open-loop"), spec)
+    assert log.dropped
+
+
+def test_numpy_numbers_and_iterables_are_taken(tmp_path: Path) -> None:
+    assert GripForceConfig(force_step=np.float32(5.0), max_force=np.float64(40.0)).max_force == 40
+    cfg = ExperimentConfig(tmp_path, repeats=np.int64(2), objects=(o for o in ["Domino"]))
+    assert cfg.repeats == 2
+    assert cfg.objects == ("Domino",)  # a generator was used up by the check and ran defaults
+    with pytest.raises(ValueError, match="objects must be a non-empty sequence of names"):
+        ExperimentConfig(tmp_path, objects=())
+    assert len(robustness_draws(np.int64(1), np.uint32(0))) == 1
+
+
+def test_a_failed_reset_leaves_no_grasp_turn_of_the_last_object() -> None:
+    env = SlipEnv()
+    env.reset(OFF_CENTRE)
+    with pytest.raises(ValueError, match="beyond"):
+        env.reset(get_object("Domino"), start=(0.9, 0.0, 0.3))
+    assert np.isnan(env.grasp_turn_deg)

@@ -185,8 +185,9 @@ def figure_format(path: str | Path) -> str:
         tex = str(mpl.rcParams["pgf.texsystem"])
         if shutil.which(tex) is None:
             raise OutputPathError(
-                f"figure {str(path)!r}: a .pgf figure is written through {tex}, which is not "
-                "installed (Debian: apt-get install texlive-xetex); use .pdf, .svg or .png"
+                f"figure {str(path)!r}: a .pgf figure is written through {tex} (matplotlib's "
+                "pgf.texsystem), which is not installed; install a TeX distribution with it or "
+                "use .pdf, .svg or .png"
             )
     return suffix
 

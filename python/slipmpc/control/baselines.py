@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 
 from slipmpc import model_files as mf
 from slipmpc.contract import CONTEXT, MAX_TACTILE, MHZ2_MAX_FORCE, MHZ2_MIN_FORCE, TACTILE_DIM
+from slipmpc.values import is_real
 
 from .interface import Action, History, StepInfo, TrialInfo
 
@@ -131,7 +132,7 @@ class GripForceConfig:
 
     def __post_init__(self) -> None:
         finite = all(
-            not isinstance(v, bool) and isinstance(v, int | float) and math.isfinite(v)
+            is_real(v) and math.isfinite(v)
             for v in (self.force_step, self.release_step, self.min_force, self.max_force)
         )
         if not finite:  # an infinite step failed in the gripper at the first detected slip

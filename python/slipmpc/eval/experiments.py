@@ -24,7 +24,7 @@ import json
 import math
 import platform
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -41,6 +41,7 @@ from slipmpc.result_files import check_output_dir, write_json, write_text
 from slipmpc.sim.objects import TEST_OBJECTS, TRAIN_OBJECTS
 from slipmpc.sim.randomise import ObjectRanges, Randomisation, random_pose_pair
 from slipmpc.sim.trajectories import MOTIONS, NOVEL_GOAL, NOVEL_START, PROFILES
+from slipmpc.values import is_integer
 
 from .metrics import METRIC_KEYS, Stat, aggregate, reduction, stat
 from .parallel import Backend, Job, TrialResult, randomise_jobs, run_jobs
@@ -105,18 +106,21 @@ class ExperimentConfig:
         for key in ("workers", "repeats"):
             v = getattr(self, key)
             # 0 read as "the default" and a negative count wrote empty tables over results
-            if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < 1):
+            if v is not None and not is_integer(v, 1):
                 raise ValueError(f"{key} must be a positive integer or None, got {v!r}")
-        if isinstance(self.videos, bool) or not isinstance(self.videos, int) or self.videos < 0:
+            object.__setattr__(self, key, None if v is None else int(v))
+        if not is_integer(self.videos, 0):
             raise ValueError(f"videos must be an integer >= 0, got {self.videos!r}")
+        object.__setattr__(self, "videos", int(self.videos))
         for key in ("objects", "motions", "profiles", "controllers"):
             v = getattr(self, key)
             if v is None:
                 continue
             # a str is a sequence too: "Domino" ran objects "D", "o", "m", ...
-            if isinstance(v, str) or not all(isinstance(x, str) for x in v):
-                raise ValueError(f"{key} must be a sequence of names, got {v!r}")
-            object.__setattr__(self, key, tuple(v))
+            names = tuple(v) if isinstance(v, Iterable) and not isinstance(v, str) else None
+            if not names or not all(isinstance(x, str) for x in names):  # () read as the defaults
+                raise ValueError(f"{key} must be a non-empty sequence of names or None, got {v!r}")
+            object.__setattr__(self, key, names)
         if self.randomise is not None and not isinstance(self.randomise, Randomisation):
             raise ValueError(f"randomise must be a Randomisation or None, got {self.randomise!r}")
         if not isinstance(self.backend, Backend):
@@ -881,9 +885,11 @@ def tune(cfg: ExperimentConfig) -> dict[str, Any]:
     grid += ablation
     if cfg.controllers is not None:
         tuned = sorted({c for c, _ in grid})
-        untuned = [c for c in cfg.controllers if c not in tuned]
+        untuned = [c for c in cfg.controllers if c not in (*tuned, "open-loop")]
         if untuned:  # it ran open loop alone and reported that as the best setting
-            raise ValueError(f"tune has no grid for {untuned}; it tunes {tuned}")
+            raise ValueError(
+                f"tune has no grid for {untuned}; it tunes {tuned} (open loop always runs)"
+            )
         grid = [(c, ov) for c, ov in grid if c in cfg.controllers]
     jobs = []
     for c, ov in grid:
@@ -981,17 +987,18 @@ def robustness_draws(n: int, seed: int = 0, ranges: ObjectRanges | None = None) 
     from a second stream, so that the other draws are the same with or without the rule.
 
     Raises:
-        ValueError: ``n``, ``seed`` or ``ranges`` out of their domain, or no feasible draw in
-            20 tries per draw (the message gives the last reasons).
+        ValueError: ``n``, ``seed`` or ``ranges`` out of their domain, or fewer than ``n``
+            feasible draws in ``20 n`` tries in all (the message gives the last reasons).
     """
     from slipmpc.contract import SLIP_THRESHOLD_DEG
     from slipmpc.sim.env import EnvError, SlipEnv, check_clearance
     from slipmpc.sim.objects import hold_error
 
-    if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= MAX_ROBUSTNESS_DRAWS:
+    if not is_integer(n, 1) or n > MAX_ROBUSTNESS_DRAWS:
         raise ValueError(f"n must be an integer in [1, {MAX_ROBUSTNESS_DRAWS:,}], got {n!r}")
-    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**32:
+    if not is_integer(seed, 0) or seed >= 2**32:
         raise ValueError(f"seed must be an integer in [0, 2**32), got {seed!r}")
+    n, seed = int(n), int(seed)
     if ranges is None:
         ranges = ObjectRanges()
     elif not isinstance(ranges, ObjectRanges):

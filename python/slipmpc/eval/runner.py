@@ -319,7 +319,8 @@ def run_trial(
     Raises:
         ValueError: unknown object/motion/profile or malformed pose (messages list what is
             allowed); the environment's errors for a twist over the Panda's limits.
-        GraspError: the object fell from the grasp before the motion started.
+        GraspError: the object fell from the grasp before the motion started (a randomised
+            world's drop is recorded as the trial's outcome instead).
     """
     check_holdable([spec.object_spec])  # before the grasp: a message, not a drop at step 0
     check_clearance(spec.object_spec, spec.start, spec.goal, env.config)
@@ -342,11 +343,15 @@ def run_trial(
         sensor=fx.sensor,
         latency=fx.latency,
     )
-    if obs.dropped:  # before any step: no controller could have acted on it
+    # Lost before any step, no controller could have acted: for the object asked for that is
+    # no trial. A randomised world is grasped as its nominal object would be (all the robot
+    # knows), and one that grasp cannot lift is an outcome of the randomisation: recorded.
+    if obs.dropped and fx.object is None:
         raise GraspError(
             f"the grasp did not hold {spec.object_name}: it fell from the pads ({force:.3g} N "
             "per finger) while it was grasped and lifted, before the motion started (a grasp "
-            "with little margin over the object's weight loses it to the lift's acceleration)"
+            "with little margin over the object's weight loses it to the lift's acceleration; "
+            "one that closed on nothing holds nothing)"
         )
     reference = env.reference
     n = len(reference) + finish

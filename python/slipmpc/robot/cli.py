@@ -211,6 +211,7 @@ def run_command(args: argparse.Namespace) -> int:
             "--models-dir, --variant and --precision choose the learned models, which open-loop "
             "does not use (nor its slip monitor); drop them or pick a controller that uses models"
         )
+    check_proactive_flags(args.ensemble, args.precision, name)
     if args.backend != "mujoco" and name.startswith("grip-force"):  # before a server starts
         raise ValueError(
             f"the {name} controller needs the 'mhz2' gripper, which the {args.backend} backend "
@@ -225,7 +226,6 @@ def run_command(args: argparse.Namespace) -> int:
         for note in _replay_notes(tactile, spec.object_name, len(task.reference), task.dt):
             print(f"note: {note}", file=sys.stderr)
     models = None if args.models_dir is None else str(args.models_dir)
-    check_proactive_flags(args.ensemble, args.precision, name)
     settings = ControllerSettings(
         models_dir=models,
         variant=args.variant,

@@ -80,6 +80,10 @@ class GraspError(EnvError):
     measure."""
 
 
+#: Most compiled worlds a :class:`SlipEnv` keeps (one per object, ~120 kB each; rebuilt alike
+#: when needed again): thousands of drawn objects would otherwise hold gigabytes.
+MAX_CACHED_MODELS = 64
+
 #: Smallest physics step :class:`EnvConfig` takes, s.
 MIN_TIMESTEP = 1e-4
 
@@ -307,11 +311,13 @@ class SlipEnv:
     # ------------------------------------------------------------------ setup
     def _load(self, obj: ObjectSpec) -> None:
         self._taxel_geoms = None
-        model = self._models.get(obj)
+        model = self._models.pop(obj, None)  # re-inserted below: the newest used is last
         if model is None:
             xml = build_mjcf(obj, self.config.timestep, self.config.tactile.pad)
             model = mujoco.MjModel.from_xml_string(xml)
-            self._models[obj] = model
+            if len(self._models) >= MAX_CACHED_MODELS:  # drop the least recently used
+                self._models.pop(next(iter(self._models)))
+        self._models[obj] = model
         self.model = model
         self.data = mujoco.MjData(model)
         m = model
@@ -440,6 +446,7 @@ class SlipEnv:
                 kinematics cannot reach with the hand pointing down, and (with
                 ``check_reference``) a grasp or reference the arm cannot execute.
         """
+        self._grasp_turn_deg = math.nan  # until this reset's grasp has been made
         obj = object if isinstance(object, ObjectSpec) else get_object(object)
         if gripper not in GRIPPER_KINDS:
             raise GripperError(
@@ -771,7 +778,8 @@ class SlipEnv:
     @property
     def grasp_turn_deg(self) -> float:
         """How far the object turned in the hand during the last :meth:`reset`'s grasp (close,
-        lift, settle), degrees about the grip axis, signed as ``rotation_deg``. The trial's
+        lift, settle), degrees about the grip axis, signed as ``rotation_deg`` (NaN after a
+        reset that failed). The trial's
         rotation counts from the motion's start, after it: an object whose centre of mass lies
         off the pads' centre can pivot in a gentle grasp as it is lifted (the gentle grasp is
         set by its weight, not by that torque)."""
