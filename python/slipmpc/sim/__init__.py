@@ -13,7 +13,7 @@ Public entry points:
 """
 
 from slipmpc.contract import SLIP_THRESHOLD_DEG, Observation
-from slipmpc.sim.env import EnvConfig, EnvError, SlipEnv
+from slipmpc.sim.env import EnvConfig, EnvError, GraspError, SlipEnv
 from slipmpc.sim.gripper import GRIPPER_KINDS, GripperError, GripperParams
 from slipmpc.sim.objects import (
     ALL_OBJECTS,
@@ -53,6 +53,7 @@ __all__ = [
     "TRAIN_OBJECTS",
     "EnvConfig",
     "EnvError",
+    "GraspError",
     "GripperError",
     "GripperParams",
     "ObjectSpec",
