@@ -327,3 +327,30 @@ def test_a_failed_reset_leaves_no_grasp_turn_of_the_last_object() -> None:
     with pytest.raises(ValueError, match="beyond"):
         env.reset(get_object("Domino"), start=(0.9, 0.0, 0.3))
     assert np.isnan(env.grasp_turn_deg)
+
+
+def test_output_into_a_closed_pipe_ends_quietly() -> None:
+    # `slipmpc demo | head -1` ended with "slipmpc demo: error: [Errno 32] Broken pipe", exit 2.
+    import subprocess
+    import sys
+
+    argv = [sys.executable, "-m", "slipmpc.cli", "run", "--controller", "open-loop"]
+    p = subprocess.Popen(
+        [*argv, "--object", "Domino"], stdout=subprocess.PIPE, stderr=subprocess.PIPE
+    )
+    assert p.stdout is not None
+    assert p.stderr is not None
+    p.stdout.close()  # the reader goes away at once, as `| head -c 0` does
+    err = p.stderr.read().decode()
+    assert p.wait(timeout=120) == 141, err
+    assert err == ""
+
+
+def test_an_experiment_says_which_earlier_results_it_replaces(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    (tmp_path / "tune.json").write_text("{}")
+    assert main(["experiment", "tune", "--ensemble", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert f"tune.json in {tmp_path} will be replaced by this run's results" in err
+    assert (tmp_path / "tune.json").read_text() == "{}"  # an experiment that fails keeps them

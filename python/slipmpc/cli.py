@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import select
 import signal
 import sys
 import threading
@@ -44,6 +45,17 @@ class Terminated(KeyboardInterrupt):
     """SIGTERM, raised where the program is, so that it stops as on Ctrl-C: queued work
     cancelled, workers stopped, earlier results left as they were (``collect`` also keeps its
     finished trials for a resume; an experiment's trials are lost with it)."""
+
+
+def _stdout_closed() -> bool:
+    """Whether the reader of stdout has gone (a pipe closed by ``head``): the pipe then reports
+    an error condition to poll."""
+    try:
+        poller = select.poll()
+        poller.register(sys.stdout.fileno(), 0)  # errors and hang-ups are always reported
+        return any(ev & (select.POLLERR | select.POLLHUP) for _, ev in poller.poll(0))
+    except (OSError, ValueError, AttributeError):  # no file descriptor, or no poll()
+        return False
 
 
 def _interrupt_status(exc: KeyboardInterrupt) -> int:
@@ -384,8 +396,17 @@ def _cmd_experiment(args: argparse.Namespace) -> int:
                 "replaced; the others are kept",
                 file=sys.stderr,
             )
+    stem = args.name.replace("-", "_")
+    earlier = [
+        f"{stem}{ext}" for ext in (".json", ".md", ".png") if (args.out / f"{stem}{ext}").exists()
+    ]
+    if earlier:  # replaced only when the run completes, but never without a word
+        print(
+            f"{', '.join(earlier)} in {args.out} will be replaced by this run's results",
+            file=sys.stderr,
+        )
     payload = run_experiment(args.name, cfg)
-    md = args.out / f"{args.name.replace('-', '_')}.md"
+    md = args.out / f"{stem}.md"
     if md.is_file():
         print(md.read_text())
     print(f"results in {args.out} ({payload.get('wall_time_s', 0):.0f} s)", file=sys.stderr)
@@ -639,6 +660,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         with _sigterm_raises():
             _check_outputs(args)
             return handler(args)
+    except BrokenPipeError:
+        if not _stdout_closed():
+            print(f"slipmpc {command}: error: broken pipe", file=sys.stderr)
+            return 2
+        # the reader of stdout went away (`| head`): stop quietly, as other tools do
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 128 + signal.SIGPIPE
     except (ValueError, OSError) as exc:  # input errors (they list what is allowed), bad paths
         print(f"slipmpc {command}: error: {exc}", file=sys.stderr)
         return 2
