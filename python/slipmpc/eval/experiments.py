@@ -128,7 +128,8 @@ class ExperimentConfig:
 
 
 def _objects_label(objects: Sequence[str]) -> str:
-    """ "Test objects" when they all are (the tables' own), else "Objects"."""
+    """The Markdown's name for an object list: "Test objects" when they all are, else
+    "Objects"."""
     return "Test objects" if all(o in TEST_OBJECTS for o in objects) else "Objects"
 
 
@@ -160,7 +161,7 @@ def _header(
         "model_variant": cfg.settings.variant or "paper",
         "precision": precision,
         "ensemble": ensemble,
-        # What was asked for (--trajectory-like overrides), then what each controller ran with.
+        # The overrides asked for, then what each controller ran with (resolved).
         "trajectory_config": OptimiserConfig(**cfg.settings.trajectory).to_dict(),
         "grip_force_config": asdict(GripForceConfig(**cfg.settings.grip)),
         "controller_configs": _controller_configs(results),
